@@ -20,7 +20,7 @@ pub mod visibility;
 
 pub use camera::{Camera, Distortion};
 pub use error::{Error, Result};
-pub use mht::{FrameResult, Tracker, TrackerConfig};
+pub use mht::{FrameResult, Hypothesis, Tracker, TrackerConfig};
 pub use observations::{Frame, Meta, Observations};
 pub use rig::Rig;
 pub use shapes::{Shape, ShapeKind};

@@ -14,7 +14,7 @@ use crate::subject::Subject;
 use crate::visibility::VisibilityModel;
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
 use rayon::prelude::*;
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::time::Instant;
 
 /// Everything that shapes the tracker.
@@ -89,6 +89,28 @@ struct Node {
     /// Tangent velocity per frame along this path (`None` on a path's first frame, or where
     /// it was re-initialised).
     velocity: Option<Vec<f64>>,
+    /// The pose predicted from the parent (`None` for a fresh start).
+    predicted: Option<Vec<f64>>,
+    /// Candidates with the same association that merged into this one: (parent, log_prob).
+    merged: Vec<(Option<usize>, f64)>,
+}
+
+/// One retained hypothesis of one frame, for inspection (the demo's figures).
+#[derive(Clone, Debug)]
+pub struct Hypothesis {
+    /// Index of the hypothesis it extends in the previous frame's list.
+    pub parent: Option<usize>,
+    /// Solved pose (`None` before the subject was found).
+    pub qpos: Option<Vec<f64>>,
+    /// The pose predicted from the parent, before association (`None` for a fresh start).
+    pub predicted: Option<Vec<f64>>,
+    /// Per camera, per input detection: marker or `None` (false alarm).
+    pub labels: Vec<Vec<Option<usize>>>,
+    /// Path log-probability relative to the frame's best (0 for the best).
+    pub log_prob: f64,
+    /// Less likely candidates with the same association that merged into this one:
+    /// (their parent, their log-probability on the same scale).
+    pub merged: Vec<(Option<usize>, f64)>,
 }
 
 /// Spreads (m) of the alternating association and solving that finds a lost subject or limb.
@@ -113,6 +135,7 @@ struct Candidate {
     assoc: Vec<CameraAssociation>,
     log_prob: f64,
     parent: Option<usize>,
+    predicted: Option<Vec<f64>>,
     /// Order among candidates of equal score (parent, association rank).
     rank: (usize, usize),
 }
@@ -398,6 +421,7 @@ impl Tracker {
                     assoc: a.cameras,
                     log_prob: lp,
                     parent: Some(parent),
+                    predicted: Some(pred.clone()),
                     rank: (parent, j),
                 }
             })
@@ -421,6 +445,7 @@ impl Tracker {
                 assoc,
                 log_prob: lp,
                 parent: Some(parent),
+                predicted: Some(pred.clone()),
                 rank: (parent, j),
             });
             times.solving += t.elapsed().as_secs_f64();
@@ -502,6 +527,7 @@ impl Tracker {
             assoc,
             log_prob: base + ll,
             parent,
+            predicted: None,
             rank,
         }
     }
@@ -622,6 +648,8 @@ impl Tracker {
                 assoc: vec![vec![None; self.subject.n_markers()]; frame.len()],
                 log_prob: 0.0,
                 velocity: None,
+                predicted: None,
+                merged: Vec::new(),
             }]
         } else {
             nodes
@@ -641,13 +669,15 @@ impl Tracker {
     fn select(&self, mut cands: Vec<Candidate>) -> Vec<Node> {
         cands.retain(|c| c.log_prob.is_finite());
         cands.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob).then(a.rank.cmp(&b.rank)));
-        let mut seen: HashSet<Vec<CameraAssociation>> = HashSet::new();
-        let mut out = Vec::new();
+        // Association → index in `out`.
+        let mut seen: HashMap<Vec<CameraAssociation>, usize> = HashMap::new();
+        let mut out: Vec<Node> = Vec::new();
+        let keep = self.cfg.states.max(1);
         for c in cands {
-            if out.len() == self.cfg.states.max(1) {
-                break;
-            }
-            if seen.insert(c.assoc.clone()) {
+            if let Some(&i) = seen.get(&c.assoc) {
+                out[i].merged.push((c.parent, c.log_prob));
+            } else if out.len() < keep {
+                seen.insert(c.assoc.clone(), out.len());
                 out.push(Node {
                     parent: c.parent,
                     qpos: Some(c.qpos),
@@ -655,12 +685,17 @@ impl Tracker {
                     assoc: c.assoc,
                     log_prob: c.log_prob,
                     velocity: c.velocity,
+                    predicted: c.predicted,
+                    merged: Vec::new(),
                 });
             }
         }
         // Keep scores small: the offset is shared by all paths.
         if let Some(top) = out.first().map(|n| n.log_prob) {
-            out.iter_mut().for_each(|n| n.log_prob -= top);
+            for n in &mut out {
+                n.log_prob -= top;
+                n.merged.iter_mut().for_each(|m| m.1 -= top);
+            }
         }
         out
     }
@@ -747,6 +782,24 @@ impl Tracker {
             qpos: node.qpos.clone(),
             labels: self.labels_of(node, f),
         }
+    }
+
+    /// The hypotheses retained at frame `k` (best first), with their parents and the
+    /// candidates merged into them: the trellis of paths.
+    pub fn hypotheses(&self, k: usize) -> Vec<Hypothesis> {
+        self.history.get(k).map_or_else(Vec::new, |nodes| {
+            nodes
+                .iter()
+                .map(|n| Hypothesis {
+                    parent: n.parent,
+                    qpos: n.qpos.clone(),
+                    predicted: n.predicted.clone(),
+                    labels: self.labels_of(n, k),
+                    log_prob: n.log_prob,
+                    merged: n.merged.clone(),
+                })
+                .collect()
+        })
     }
 
     /// The best path over the whole sequence (revising earlier frames).
