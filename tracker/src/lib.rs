@@ -5,6 +5,7 @@ pub mod association;
 pub mod camera;
 pub mod error;
 pub mod init;
+pub mod limbs;
 pub mod input;
 pub mod mht;
 pub mod observations;

@@ -7,6 +7,7 @@
 //! paper improves on.
 use crate::association::{best_associations, log_gaussian, AssociationConfig, CameraAssociation, CameraPrediction};
 use crate::camera::Camera;
+use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor};
 use crate::rig::Rig;
 use crate::solver::{Observation, PoseSolver, Prior, SolverConfig};
@@ -16,6 +17,8 @@ use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::time::Instant;
+
+mod reacquire;
 
 /// Everything that shapes the tracker.
 #[derive(Clone, Debug)]
@@ -126,6 +129,12 @@ enum Spread<'a> {
     Isotropic(f64),
     /// A covariance of the state's tangent (nv × nv), projected through the marker Jacobians.
     State(&'a DMatrix<f64>),
+    /// `spread` for the markers of one limb, `still` for the others (limb re-acquisition).
+    Limb {
+        markers: &'a [usize],
+        spread: f64,
+        still: f64,
+    },
 }
 
 struct Candidate {
@@ -172,6 +181,9 @@ pub struct Tracker {
     partial: usize,
     /// Limb refreshes since the best path last explained its detections.
     refreshes: usize,
+    /// The skeleton's limbs, and for each the consecutive frames the best path left it suspect.
+    limbs: Vec<Limb>,
+    suspect: Vec<usize>,
     warnings: Vec<String>,
     times: StageTimes,
 }
@@ -192,6 +204,7 @@ impl Tracker {
             ..SolverConfig::default()
         };
         let areas = rig.cameras.iter().map(Camera::area).collect();
+        let limbs = limbs(&subject);
         Tracker {
             subject,
             rig,
@@ -208,6 +221,8 @@ impl Tracker {
             poor: 0,
             partial: 0,
             refreshes: 0,
+            limbs,
+            suspect: Vec::new(),
             warnings: Vec::new(),
             times: StageTimes::default(),
         }
@@ -272,6 +287,10 @@ impl Tracker {
             .map(|m| match spread {
                 Spread::None => Matrix3::zeros(),
                 Spread::Isotropic(v) => Matrix3::identity() * (v * v),
+                Spread::Limb { markers, spread, still } => {
+                    let v = if markers.contains(&m) { spread } else { still };
+                    Matrix3::identity() * (v * v)
+                }
                 Spread::State(cov) => {
                     let j = DMatrix::from_row_slice(3, nv, &solver.jac[m * 3 * nv..(m + 1) * 3 * nv]);
                     let c = &j * cov * j.transpose();
@@ -430,7 +449,7 @@ impl Tracker {
             let t = Instant::now();
             let weak = Prior::diagonal(pred.clone(), &q_std.iter().map(|v| v * 10.0).collect::<Vec<_>>());
             let p = prior.as_ref().unwrap_or(&weak);
-            let (q, assoc, information) = self.refine(solver, frame, pred.clone(), p, &REACH);
+            let (q, assoc, information) = self.refine(solver, frame, pred.clone(), p, &REACH, Spread::Isotropic);
             let mut d = vec![0.0; s.nv];
             s.difference(&p.mean, &q, &mut d);
             let prior_cost = if prior.is_some() { p.cost(&d) } else { 0.0 };
@@ -471,20 +490,21 @@ impl Tracker {
     /// Alternates association (with a shrinking isotropic spread, so the first rounds reach
     /// far) and pose solving under `prior`, from `seed`. Returns the pose, its association
     /// and the last information matrix.
-    fn refine(
+    fn refine<'a>(
         &self,
         solver: &mut PoseSolver,
         frame: &[Vec<Point2<f64>>],
         seed: Vec<f64>,
         prior: &Prior,
         spreads: &[f64],
+        spread_of: impl Fn(f64) -> Spread<'a>,
     ) -> (Vec<f64>, Vec<CameraAssociation>, Option<DMatrix<f64>>) {
         let s = &self.subject;
         let mut q = seed;
         let mut assoc = vec![vec![None; s.n_markers()]; frame.len()];
         let mut information = None;
         for &spread in spreads {
-            let preds = self.predict_cameras(solver, &q, Spread::Isotropic(spread));
+            let preds = self.predict_cameras(solver, &q, spread_of(spread));
             let Some(best) = best_associations(&preds, frame, &self.areas, &self.assoc_cfg, 1)
                 .into_iter()
                 .next()
@@ -517,7 +537,7 @@ impl Tracker {
         rank: (usize, usize),
     ) -> Candidate {
         let prior = Prior::diagonal(seed.clone(), std);
-        let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &WIDE);
+        let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &WIDE, Spread::Isotropic);
         let ll = self.log_likelihood(solver, &q, frame, &assoc);
         let cov = self.posterior(information.as_ref(), None);
         Candidate {
@@ -613,6 +633,51 @@ impl Tracker {
             .enumerate()
             .max_by(|a, b| a.1.log_prob.total_cmp(&b.1.log_prob))
             .map(|(i, n)| (i, n.log_prob));
+        // Limbs the best candidate leaves suspect for a second frame are re-acquired.
+        let mut top_check = None;
+        if tracking && self.poor < 3 {
+            if let Some(top) = cands
+                .iter()
+                .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
+            {
+                let mut solver = PoseSolver::new(&self.subject);
+                let t = Instant::now();
+                let checks = self.check_limbs(&mut solver, &frame, &top.qpos, &top.assoc);
+                let fresh = self.reacquire(&frame, top, &checks, &prev);
+                if std::env::var("TR_DEBUG").ok().and_then(|v| v.parse::<usize>().ok()) == Some(k) {
+                    let names = &self.subject.marker_names;
+                    let show = |a: &[CameraAssociation]| -> String {
+                        a.iter()
+                            .enumerate()
+                            .map(|(c, x)| {
+                                format!(
+                                    "c{c}[{}]",
+                                    x.iter()
+                                        .enumerate()
+                                        .map(|(m, d)| format!("{}:{}", names[m], d.map_or("-".into(), |d| d.to_string())))
+                                        .collect::<Vec<_>>()
+                                        .join(" ")
+                                )
+                            })
+                            .collect::<Vec<_>>()
+                            .join(" ")
+                    };
+                    eprintln!("frame {k} top lp {:.2} suspects {:?} prev {:?}", top.log_prob, checks.iter().map(|c| c.suspect).collect::<Vec<_>>(), self.suspect);
+                    eprintln!("  top {}", show(&top.assoc));
+                    for c in &fresh {
+                        eprintln!("  re  {:.2} {}", c.log_prob - top.log_prob, show(&c.assoc));
+                    }
+                    let mut sorted: Vec<&Candidate> = cands.iter().collect();
+                    sorted.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob));
+                    for c in sorted.iter().take(6) {
+                        eprintln!("  cand {:.2} rank {:?} {}", c.log_prob - top.log_prob, c.rank, show(&c.assoc));
+                    }
+                }
+                self.times.solving += t.elapsed().as_secs_f64();
+                top_check = Some((top.assoc.clone(), top.qpos.clone(), checks));
+                cands.extend(fresh);
+            }
+        }
         if tracking && self.partial >= 3 && self.poor < 3 {
             if let Some(top) = cands
                 .iter()
@@ -655,6 +720,7 @@ impl Tracker {
             nodes
         };
         self.update_quality(&nodes[0], &frame);
+        self.update_suspects(&nodes[0], &frame, top_check);
         // Only the latest frame's covariances are needed again.
         if let Some(last) = self.history.last_mut() {
             last.iter_mut().for_each(|n| n.cov = None);
@@ -716,6 +782,27 @@ impl Tracker {
         self.partial = if partial { self.partial + 1 } else { 0 };
         if !partial {
             self.refreshes = 0;
+        }
+    }
+
+    /// Counts, per limb, the consecutive frames the best path left it suspect.
+    fn update_suspects(
+        &mut self,
+        best: &Node,
+        frame: &[Vec<Point2<f64>>],
+        top: Option<(Vec<CameraAssociation>, Vec<f64>, Vec<reacquire::LimbCheck>)>,
+    ) {
+        let Some(q) = best.qpos.as_deref() else {
+            self.suspect.clear();
+            return;
+        };
+        let checks = match top {
+            Some((a, tq, c)) if a == best.assoc && tq == q => c,
+            _ => self.check_limbs(&mut PoseSolver::new(&self.subject), frame, q, &best.assoc),
+        };
+        self.suspect.resize(self.limbs.len(), 0);
+        for (n, c) in self.suspect.iter_mut().zip(&checks) {
+            *n = if c.suspect { *n + 1 } else { 0 };
         }
     }
 

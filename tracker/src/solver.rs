@@ -73,7 +73,7 @@ impl Default for SolverConfig {
     fn default() -> Self {
         SolverConfig {
             sigma_px: 1.0,
-            max_iterations: 10,
+            max_iterations: 30,
             step_tolerance: 1e-3,
             cost_tolerance: 1e-4,
         }
@@ -248,11 +248,26 @@ impl PoseSolver {
             else {
                 break;
             };
+            // Joints at a limit that the gradient pushes further out are held there for this
+            // step (an active set): projecting a full step back onto the limit instead makes LM
+            // zig-zag and crawl.
+            let mut held = vec![false; x.len()];
+            for j in &subject.joints {
+                let (q, gd) = (x[j.qpos], g[j.dof]);
+                held[j.dof] = (q <= j.range[0] + 1e-9 && gd > 0.0) || (q >= j.range[1] - 1e-9 && gd < 0.0);
+            }
             let mut improved = false;
             for _ in 0..8 {
                 let mut a = h.clone();
                 for d in 0..a.nrows() {
                     a[(d, d)] += lambda * (h[(d, d)] + 1e-6);
+                }
+                let mut g = g.clone();
+                for (d, _) in held.iter().enumerate().filter(|(_, &h)| h) {
+                    a.row_mut(d).fill(0.0);
+                    a.column_mut(d).fill(0.0);
+                    a[(d, d)] = 1.0;
+                    g[d] = 0.0;
                 }
                 let Some(chol) = a.cholesky() else {
                     lambda *= 10.0;

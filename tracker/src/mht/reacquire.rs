@@ -1,0 +1,216 @@
+//! Limb re-acquisition. With two cameras a limb is often seen by one camera or none; its
+//! estimate can then fold back, swap markers or drift, and once the detections return the
+//! wrong pose is a local optimum the Gaussian motion prior defends: correcting it costs far
+//! more prior than one frame of likelihood repays, so the right path is never proposed, or is
+//! pruned at once. The motion model here is therefore a mixture — Gaussian, or with small
+//! probability e^−JUMP the limb is anywhere — and a limb left *suspect* two frames running (a
+//! marker expected but missing, or an unexplained detection within its reach) is re-seeded
+//! and refined with wide gates on its own markers while the rest of the body stays put. The
+//! candidate pays the ordinary prior on every other dof plus JUMP, so it wins only when it
+//! explains the detections clearly better, and a limb seen by one camera does not flip back
+//! and forth between its equally good depths.
+use super::{Candidate, Node, Spread, Tracker};
+use crate::solver::{Observation, PoseSolver, Prior};
+use nalgebra::Point2;
+use rayon::prelude::*;
+
+/// −log of the probability that a limb leaves the Gaussian motion model in a frame.
+const JUMP: f64 = 10.0;
+/// Association spreads (m) on the limb's markers while it is refined.
+const LIMB_WIDE: [f64; 4] = [0.25, 0.08, 0.03, 0.015];
+/// Spread (m) on every other marker.
+const STILL: f64 = 0.01;
+/// Seeds that aim the limb at an unexplained detection, per limb.
+const TARGETS: usize = 2;
+
+/// An unexplained detection within a limb's reach.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Target {
+    /// Image distance (px) from the marker's predicted position.
+    dist: f64,
+    marker: usize,
+    camera: usize,
+    detection: usize,
+}
+
+/// How a candidate leaves each limb.
+#[derive(Clone, Debug, Default)]
+pub(super) struct LimbCheck {
+    pub suspect: bool,
+    targets: Vec<Target>,
+}
+
+impl Tracker {
+    /// Per limb: is it suspect under `assoc` at `qpos`, and which unexplained detections lie
+    /// within its reach (a circle around its projected root of the limb's length, projected)?
+    pub(super) fn check_limbs(
+        &self,
+        solver: &mut PoseSolver,
+        frame: &[Vec<Point2<f64>>],
+        qpos: &[f64],
+        assoc: &[crate::association::CameraAssociation],
+    ) -> Vec<LimbCheck> {
+        let preds = self.predict_cameras(solver, qpos, Spread::None);
+        let markers = self.subject.markers(&solver.data);
+        let xpos = solver.data.xpos();
+        let explained: Vec<Vec<bool>> = assoc
+            .iter()
+            .zip(frame)
+            .map(|(a, dets)| {
+                let mut e = vec![false; dets.len()];
+                a.iter().flatten().for_each(|&q| e[q] = true);
+                e
+            })
+            .collect();
+        self.limbs
+            .iter()
+            .map(|limb| {
+                let root = nalgebra::Point3::from(xpos[limb.root]);
+                let reach = limb
+                    .markers
+                    .iter()
+                    .map(|&m| (markers[m] - root).norm())
+                    .fold(0.0, f64::max)
+                    + 0.05;
+                let mut check = LimbCheck::default();
+                for (c, cam) in self.rig.cameras.iter().enumerate() {
+                    let depth = cam.to_camera(&root).z;
+                    let Some(root_uv) = cam.project(&root).filter(|_| depth > 0.1) else {
+                        continue;
+                    };
+                    let r_px = cam.fx * reach / depth;
+                    for &m in &limb.markers {
+                        if assoc[c][m].is_some() {
+                            continue;
+                        }
+                        let expected = preds[c].pd[m] >= 0.5;
+                        check.suspect |= expected;
+                        let from = preds[c].uv[m].unwrap_or(root_uv);
+                        for (q, z) in frame[c].iter().enumerate() {
+                            // An expected marker that went missing may have been taken by
+                            // another label: any detection in reach is a target then.
+                            if (expected || !explained[c][q]) && (z - root_uv).norm() < r_px {
+                                check.suspect |= !explained[c][q];
+                                check.targets.push(Target {
+                                    dist: (z - from).norm(),
+                                    marker: m,
+                                    camera: c,
+                                    detection: q,
+                                });
+                            }
+                        }
+                    }
+                }
+                check.targets.sort_by(|a, b| a.dist.total_cmp(&b.dist));
+                check
+            })
+            .collect()
+    }
+
+    /// Re-acquisition candidates for the limbs that `top` leaves suspect and that were
+    /// already suspect on the previous frame's best path.
+    pub(super) fn reacquire(
+        &self,
+        frame: &[Vec<Point2<f64>>],
+        top: &Candidate,
+        checks: &[LimbCheck],
+        prev: &[Node],
+    ) -> Vec<Candidate> {
+        let s = &self.subject;
+        let (Some(parent), Some(pred)) = (top.parent, top.predicted.as_ref()) else {
+            return Vec::new();
+        };
+        let Some(last) = prev[parent].qpos.as_deref() else {
+            return Vec::new();
+        };
+        // (limb, seed kind): the A-pose limb, then aims at the nearest unexplained detections.
+        let mut jobs: Vec<(usize, Option<Target>)> = Vec::new();
+        for (l, check) in checks.iter().enumerate() {
+            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= 1) {
+                continue;
+            }
+            jobs.push((l, None));
+            let mut seen = Vec::new();
+            for t in &check.targets {
+                if seen.len() == TARGETS {
+                    break;
+                }
+                if !seen.contains(&(t.camera, t.detection)) {
+                    seen.push((t.camera, t.detection));
+                    jobs.push((l, Some(*t)));
+                }
+            }
+        }
+        if jobs.is_empty() {
+            return Vec::new();
+        }
+        // The parent's motion prior, as `extend` used it.
+        let q_std = self.prediction_std();
+        let mut p_pred = prev[parent]
+            .cov
+            .clone()
+            .unwrap_or_else(|| nalgebra::DMatrix::zeros(s.nv, s.nv));
+        for (d, q) in q_std.iter().enumerate() {
+            p_pred[(d, d)] += q * q;
+        }
+        let motion = Prior::from_covariance(pred.clone(), &p_pred).unwrap_or_else(|| Prior::diagonal(pred.clone(), &q_std));
+        let a_pose = s.a_pose(0.0, 0.0, 0.0);
+        jobs.par_iter()
+            .enumerate()
+            .map_init(
+                || PoseSolver::new(s),
+                |solver, (i, &(l, target))| {
+                    let limb = &self.limbs[l];
+                    let mut std: Vec<f64> = (0..s.nv).map(|d| if d < 3 { 0.02 } else { 0.03 }).collect();
+                    limb.dofs.iter().for_each(|&d| std[d] = 0.5);
+                    let mut seed = top.qpos.clone();
+                    match target {
+                        None => limb.qpos.iter().for_each(|&a| seed[a] = a_pose[a]),
+                        Some(t) => {
+                            // Aim the limb: the rest of the body's observations, plus this one.
+                            let mut obs: Vec<Observation> = Self::observations(frame, &top.assoc)
+                                .into_iter()
+                                .filter(|o| !limb.markers.contains(&o.marker))
+                                .collect();
+                            obs.push(Observation {
+                                marker: t.marker,
+                                camera: t.camera,
+                                z: frame[t.camera][t.detection],
+                            });
+                            let mut loose = std.clone();
+                            limb.dofs.iter().for_each(|&d| loose[d] = 1.0);
+                            let prior = Prior::diagonal(seed.clone(), &loose);
+                            seed = solver
+                                .solve(s, &self.rig.cameras, &obs, Some(&prior), &seed, &self.solver_cfg)
+                                .qpos;
+                        }
+                    }
+                    let prior = Prior::diagonal(seed.clone(), &std);
+                    let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &LIMB_WIDE, |v| Spread::Limb {
+                        markers: &limb.markers,
+                        spread: v,
+                        still: STILL,
+                    });
+                    let ll = self.log_likelihood(solver, &q, frame, &assoc);
+                    // The ordinary prior on every dof but the limb's, plus the jump.
+                    let mut d = vec![0.0; s.nv];
+                    s.difference(&motion.mean, &q, &mut d);
+                    limb.dofs.iter().for_each(|&k| d[k] = 0.0);
+                    let mut v = vec![0.0; s.nv];
+                    s.difference(last, &q, &mut v);
+                    limb.dofs.iter().for_each(|&k| v[k] = 0.0);
+                    Candidate {
+                        cov: self.posterior(information.as_ref(), None),
+                        velocity: Some(v),
+                        assoc,
+                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
+                        parent: Some(parent),
+                        predicted: Some(pred.clone()),
+                        rank: (usize::MAX - 2, i),
+                        qpos: q,
+                    }
+                },
+            )
+            .collect()
+    }
+}
