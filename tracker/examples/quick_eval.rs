@@ -14,11 +14,21 @@ fn main() {
         let dir = PathBuf::from(dir);
         let seq = ObservedSequence::load(&dir).unwrap();
         let names = seq.subject.marker_names.clone();
-        let cfg = TrackerConfig {
+        let mut cfg = TrackerConfig {
             states: i,
             hypotheses: j,
             ..TrackerConfig::default()
         };
+        let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+        if let Some(v) = env("QE_ITERS") {
+            cfg.solver_iterations = v as usize;
+        }
+        cfg.accel_angular = env("QE_ACC_ANG").unwrap_or(cfg.accel_angular);
+        cfg.accel_linear = env("QE_ACC_LIN").unwrap_or(cfg.accel_linear);
+        cfg.floor_angular = env("QE_FLOOR_ANG").unwrap_or(cfg.floor_angular);
+        cfg.floor_linear = env("QE_FLOOR_LIN").unwrap_or(cfg.floor_linear);
+        cfg.blur = env("QE_BLUR").unwrap_or(cfg.blur);
+        cfg.gate = env("QE_GATE").unwrap_or(cfg.gate);
         let t = std::time::Instant::now();
         let mut tr = Tracker::new(seq.subject, seq.rig, cfg, seq.meta.fps);
         for f in &seq.observations.frames {

@@ -19,6 +19,7 @@ use std::collections::HashMap;
 use std::time::Instant;
 
 mod reacquire;
+mod smooth;
 
 /// Everything that shapes the tracker.
 #[derive(Clone, Debug)]
@@ -49,6 +50,8 @@ pub struct TrackerConfig {
     pub floor_angular: f64,
     /// Fixed lag L of the online output (frames).
     pub lag: usize,
+    /// Levenberg–Marquardt iterations per pose solve, at most.
+    pub solver_iterations: usize,
 }
 
 impl Default for TrackerConfig {
@@ -68,6 +71,7 @@ impl Default for TrackerConfig {
             floor_linear: 0.01,
             floor_angular: 0.05,
             lag: 10,
+            solver_iterations: 30,
         }
     }
 }
@@ -174,6 +178,8 @@ pub struct Tracker {
     used: Vec<Vec<Vec<usize>>>,
     /// Per frame and camera, the number of input detections.
     counts: Vec<Vec<usize>>,
+    /// The sanitised detections of every frame (for relabelling the chosen path).
+    frames: Vec<Vec<Vec<Point2<f64>>>>,
     /// Consecutive frames in which the best path explained too little.
     poor: usize,
     /// Consecutive frames in which it left more detections unexplained than false alarms
@@ -201,6 +207,7 @@ impl Tracker {
         };
         let solver_cfg = SolverConfig {
             sigma_px: cfg.sigma_px,
+            max_iterations: cfg.solver_iterations,
             ..SolverConfig::default()
         };
         let areas = rig.cameras.iter().map(Camera::area).collect();
@@ -218,6 +225,7 @@ impl Tracker {
             history: Vec::new(),
             used: Vec::new(),
             counts: Vec::new(),
+            frames: Vec::new(),
             poor: 0,
             partial: 0,
             refreshes: 0,
@@ -726,6 +734,7 @@ impl Tracker {
             last.iter_mut().for_each(|n| n.cov = None);
         }
         self.history.push(nodes);
+        self.frames.push(frame);
         let lag = self.cfg.lag;
         (k >= lag).then(|| self.path_result(k - lag))
     }
@@ -840,9 +849,9 @@ impl Tracker {
         out
     }
 
-    /// Labels of one node of frame `k`, as input detection → marker per camera.
-    fn labels_of(&self, node: &Node, k: usize) -> Vec<Vec<Option<usize>>> {
-        node.assoc
+    /// Labels of an association of frame `k`, as input detection → marker per camera.
+    fn labels_of(&self, assoc: &[CameraAssociation], k: usize) -> Vec<Vec<Option<usize>>> {
+        assoc
             .iter()
             .enumerate()
             .map(|(c, a)| {
@@ -857,18 +866,42 @@ impl Tracker {
             .collect()
     }
 
+    /// Frame `k` of the path `idx` (node indices, by frame), relabelled between its
+    /// neighbours on the path where that explains it better.
+    fn smoothed(&self, solver: &mut PoseSolver, k: usize, idx: &dyn Fn(usize) -> usize) -> FrameResult {
+        let node = &self.history[k][idx(k)];
+        let pose = |f: usize| self.history[f][idx(f)].qpos.as_deref();
+        if k > 0 && k + 1 < self.history.len() {
+            if let (Some(b), Some(a)) = (pose(k - 1), pose(k + 1)) {
+                if let Some((q, assoc)) = self.relabel(solver, k, node, b, a) {
+                    return FrameResult {
+                        qpos: Some(q),
+                        labels: self.labels_of(&assoc, k),
+                    };
+                }
+            }
+        }
+        FrameResult {
+            qpos: node.qpos.clone(),
+            labels: self.labels_of(&node.assoc, k),
+        }
+    }
+
     /// Result of frame `f` along the path of the current best hypothesis.
     fn path_result(&self, f: usize) -> FrameResult {
         let last = self.history.len() - 1;
+        // Node indices of frames f − 1 ..= f + 1 on the path.
+        let mut near = [0usize; 3];
         let mut idx = 0;
-        for k in (f + 1..=last).rev() {
+        for k in (f.saturating_sub(1)..=last).rev() {
+            idx = idx.min(self.history[k].len() - 1);
+            if k + 1 >= f && k <= f + 1 {
+                near[k + 1 - f] = idx;
+            }
             idx = self.history[k][idx].parent.unwrap_or(0);
         }
-        let node = &self.history[f][idx.min(self.history[f].len() - 1)];
-        FrameResult {
-            qpos: node.qpos.clone(),
-            labels: self.labels_of(node, f),
-        }
+        let mut solver = PoseSolver::new(&self.subject);
+        self.smoothed(&mut solver, f, &|k| near[k + 1 - f])
     }
 
     /// The hypotheses retained at frame `k` (best first), with their parents and the
@@ -881,7 +914,7 @@ impl Tracker {
                     parent: n.parent,
                     qpos: n.qpos.clone(),
                     predicted: n.predicted.clone(),
-                    labels: self.labels_of(n, k),
+                    labels: self.labels_of(&n.assoc, k),
                     log_prob: n.log_prob,
                     merged: n.merged.clone(),
                 })
@@ -891,18 +924,13 @@ impl Tracker {
 
     /// The best path over the whole sequence (revising earlier frames).
     pub fn best_path(&self) -> Vec<FrameResult> {
-        let mut out = Vec::with_capacity(self.history.len());
-        let mut idx = 0;
-        for k in (0..self.history.len()).rev() {
-            let nodes = &self.history[k];
-            let i = idx.min(nodes.len() - 1);
-            out.push(FrameResult {
-                qpos: nodes[i].qpos.clone(),
-                labels: self.labels_of(&nodes[i], k),
-            });
-            idx = nodes[i].parent.unwrap_or(0);
-        }
-        out.reverse();
-        out
+        let idx = self.path_indices();
+        (0..self.history.len())
+            .into_par_iter()
+            .map_init(
+                || PoseSolver::new(&self.subject),
+                |solver, k| self.smoothed(solver, k, &|f| idx[f]),
+            )
+            .collect()
     }
 }

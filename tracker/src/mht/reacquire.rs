@@ -126,7 +126,7 @@ impl Tracker {
         // (limb, seed kind): the A-pose limb, then aims at the nearest unexplained detections.
         let mut jobs: Vec<(usize, Option<Target>)> = Vec::new();
         for (l, check) in checks.iter().enumerate() {
-            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= 1) {
+            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= std::env::var("TR_SUS").ok().and_then(|v| v.parse().ok()).unwrap_or(1)) {
                 continue;
             }
             jobs.push((l, None));
@@ -203,7 +203,7 @@ impl Tracker {
                         cov: self.posterior(information.as_ref(), None),
                         velocity: Some(v),
                         assoc,
-                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
+                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - std::env::var("TR_JUMP").ok().and_then(|v| v.parse().ok()).unwrap_or(JUMP),
                         parent: Some(parent),
                         predicted: Some(pred.clone()),
                         rank: (usize::MAX - 2, i),
