@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Idempotent set-up for a fresh Debian machine: Embree from apt, the MuJoCo 3.17.0 shared
-# library from the PyPI wheel (mujoco-rs 7.0.0 checks that exact version at model load),
-# and the Python C3D reader the end-to-end tests use. Safe to run again: it does nothing
-# when everything is already in place.
+# Idempotent set-up for a fresh Debian machine: Embree and the DejaVu font (for PNG figures)
+# from apt, the MuJoCo 3.17.0 shared library from the PyPI wheel (mujoco-rs 7.0.0 checks that
+# exact version at model load), and the Python C3D reader the end-to-end tests use. Safe to
+# run again: it does nothing when everything is already in place.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -12,6 +12,7 @@ LIBDIR="$PWD/third_party/mujoco/lib"
 need_apt=()
 [ -f /usr/include/embree3/rtcore.h ] || need_apt+=(libembree-dev)
 command -v pkg-config >/dev/null || need_apt+=(pkg-config)
+[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need_apt+=(fonts-dejavu-core)
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]} (apt)"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"

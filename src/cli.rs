@@ -71,7 +71,7 @@ impl SimulateArgs {
     }
 }
 
-fn progress_bar(len: usize, what: &str) -> ProgressBar {
+pub fn progress_bar(len: usize, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len as u64);
     pb.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({per_sec}, eta {eta})")
@@ -160,61 +160,6 @@ pub fn print_summary(seq: &Sequence, out: &Path, secs: f64) {
         "  simulated in {secs:.2} s ({:.0} frames/s)",
         m.frames as f64 / secs.max(1e-9)
     );
-}
-
-/// `trellis demo`: until the tracker lands, simulate the paper's scene and summarise it.
-pub fn demo(out: &Path) -> Result<()> {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let dir = out.join("paper");
-    let t = Instant::now();
-    let seq = simulate_to(&scene, &Overrides::default(), &dir, false)?;
-    print_summary(&seq, &dir, t.elapsed().as_secs_f64());
-    // Track with the MHT and with the single-hypothesis baseline, then score both.
-    let default = TrackerConfig::default();
-    let runs = [
-        (
-            "MHT",
-            format!("I = {}, J = {}", default.states, default.hypotheses),
-            default.clone(),
-            out.join("paper-mht"),
-        ),
-        (
-            "SHT",
-            "I = 1, J = 1".to_string(),
-            TrackerConfig {
-                states: 1,
-                hypotheses: 1,
-                ..default
-            },
-            out.join("paper-sht"),
-        ),
-    ];
-    println!();
-    println!("| tracker | detection accuracy | frame accuracy | marker recall | false-alarm rejection | label swaps | 3D marker RMSE | ms/frame |");
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
-    for (name, what, cfg, res) in runs {
-        track_to(&dir, &res, cfg)?;
-        let s = trellis_bench::score::score(&res, &dir)?;
-        println!(
-            "| {name} ({what}) | {:.4} | {:.3} | {:.4} | {:.4} | {} | {:.0} mm | {:.2} |",
-            s.detection_accuracy,
-            s.frame_accuracy,
-            s.marker_recall,
-            s.false_alarm_rejection,
-            s.label_swaps,
-            s.marker_rmse_mm,
-            s.ms_per_frame
-        );
-    }
-    println!();
-    println!(
-        "wrote the sequence to {}, the results to {} and {}",
-        dir.display(),
-        out.join("paper-mht").display(),
-        out.join("paper-sht").display()
-    );
-    Ok(())
 }
 
 #[derive(Args)]
@@ -434,6 +379,7 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         }
         let cells = write_outputs(out, &runs)?;
         print!("{}", summary_markdown(&cells));
+        warn_if_no_font();
         println!("merged {} runs into {}", runs.len(), out.display());
         return Ok(true);
     }
@@ -481,6 +427,7 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     pb.finish_and_clear();
     let cells = write_outputs(&args.out, &runs)?;
     print!("{}", summary_markdown(&cells));
+    warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());
     if let Some(base) = &args.check {
         let failures = check(&cells, base, args.tolerance)?;
@@ -493,6 +440,13 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         println!("check against {} passed (tolerance {})", base.display(), args.tolerance);
     }
     Ok(true)
+}
+
+/// Says once, on stderr, when figures can only be written as SVG (no font for PNG).
+pub fn warn_if_no_font() {
+    if let Err(why) = trellis_bench::plot::font() {
+        eprintln!("warning: {why}");
+    }
 }
 
 /// A scratch folder inside `out` for the sweep's sequences.

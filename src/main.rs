@@ -2,10 +2,10 @@
 //! error reporting; the work is in the `trellis-sim` and `trellis-tracker` libraries.
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 mod cli;
+mod demo;
 
 #[derive(Parser)]
 #[command(
@@ -32,11 +32,11 @@ enum Command {
     /// regression check.
     Bench(cli::BenchArgs),
     /// The paper's scenario end to end: simulate, track with the MHT and with I = J = 1, score.
-    Demo {
-        /// Where to write everything.
-        #[arg(long, default_value = "out/demo")]
-        out: PathBuf,
-    },
+    ///
+    /// Also draws the paper's figures from this run (camera views and hypotheses at a frame
+    /// where they disagree, the trellis of hypothesis paths) and a small accuracy-against-cameras
+    /// sweep, into DIR/figures/ as SVG and PNG.
+    Demo(demo::DemoArgs),
 }
 
 fn main() -> ExitCode {
@@ -46,7 +46,7 @@ fn main() -> ExitCode {
         Command::Track(args) => cli::track(args),
         Command::Score(args) => cli::score(args),
         Command::Stats(args) => cli::stats(args),
-        Command::Demo { out } => cli::demo(out),
+        Command::Demo(args) => demo::demo(args),
         // A failed regression check is exit code 1; bad input stays 2.
         Command::Bench(args) => match cli::bench(args) {
             Ok(true) => Ok(()),

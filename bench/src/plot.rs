@@ -1,13 +1,344 @@
-//! Figures of a sweep, as SVG (text, so they need no font rasteriser on the machine and open
-//! in any browser): detection accuracy against camera count, one line per frame rate and
-//! tracker, and a cameras × frame-rate heat map of the MHT's accuracy.
+//! Figures, each written twice: SVG (text, opens in any browser) and PNG (for the README, an
+//! issue or a slide). Both come from one drawing routine per figure ([`Figure`]), so they
+//! always show the same thing.
+//!
+//! PNG needs a font to rasterise text. plotters' `ab_glyph` feature does that in pure Rust
+//! from a font registered at run time; the font is DejaVu Sans from Debian's
+//! `fonts-dejavu-core` ([`FONT_PATH`], or the file named by `TRELLIS_FONT`; `scripts/setup.sh`
+//! installs it). Without it PNGs are skipped, [`font`] says why, and the SVGs are still
+//! written: their text is laid out with a rough width estimate (a browser draws it with its
+//! own sans-serif anyway). For that, SVGs are drawn through [`SvgText`], and legends are drawn
+//! by [`legend`] rather than plotters' series labels, whose layout would need the font.
+//!
+//! Every file is encoded in memory and written with `write_atomic`, so a failed run never
+//! leaves a half-written figure.
 use crate::sweep::{CellSummary, TrackerKind};
+use plotters::coord::Shift;
 use plotters::prelude::*;
-use std::path::Path;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::{register_font, FontStyle};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use trellis_tracker::error::{write_atomic, Error, Result};
 
-fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Model(format!("{}: drawing failed: {e}", path.display()))
+/// Where Debian's `fonts-dejavu-core` puts the font the PNGs are drawn with.
+pub const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+/// Environment variable naming another TrueType font file to use instead.
+pub const FONT_ENV: &str = "TRELLIS_FONT";
+
+/// What a figure's drawing routine returns.
+pub type DrawResult = std::result::Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+static FONT: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+
+/// Loads and registers the font once per process. `Err` says why PNGs cannot be drawn.
+pub fn font() -> std::result::Result<(), &'static str> {
+    FONT.get_or_init(load_font).as_ref().map(|_| ()).map_err(String::as_str)
+}
+
+fn load_font() -> std::result::Result<(), String> {
+    let path = std::env::var_os(FONT_ENV).map_or_else(|| PathBuf::from(FONT_PATH), PathBuf::from);
+    let leak = |p: &Path| std::fs::read(p).map(|b| &*Box::leak(b.into_boxed_slice()));
+    let regular = leak(&path).map_err(|e| {
+        format!(
+            "no font at {} ({e}): figures are written as SVG only; install Debian's fonts-dejavu-core \
+             (scripts/setup.sh does) for PNG",
+            path.display()
+        )
+    })?;
+    register_font("sans-serif", FontStyle::Normal, regular).map_err(|_| {
+        format!(
+            "{} is not a usable font: figures are written as SVG only",
+            path.display()
+        )
+    })?;
+    // The bold face beside it, if there is one (else bold text falls back to the regular face).
+    if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
+        if let Ok(bold) = leak(&path.with_file_name(format!("{stem}-Bold.ttf"))) {
+            let _ = register_font("sans-serif", FontStyle::Bold, bold);
+        }
+    }
+    Ok(())
+}
+
+/// A figure: its size in pixels and one drawing routine for every backend.
+pub trait Figure {
+    fn size(&self) -> (u32, u32);
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static;
+}
+
+fn with_extension(stem: &Path, ext: &str) -> PathBuf {
+    let mut s = stem.as_os_str().to_owned();
+    s.push(".");
+    s.push(ext);
+    PathBuf::from(s)
+}
+
+/// Draws `fig` into `stem.svg` and, when the font is there, `stem.png`; returns the files
+/// written.
+pub fn write_figure<F: Figure>(stem: &Path, fig: &F) -> Result<Vec<PathBuf>> {
+    let (w, h) = fig.size();
+    let svg_path = with_extension(stem, "svg");
+    let fail =
+        |path: &Path, e: &dyn std::fmt::Display| Error::Model(format!("{}: drawing failed: {e}", path.display()));
+    let mut svg = String::new();
+    {
+        let root = SvgText(SVGBackend::with_string(&mut svg, (w, h))).into_drawing_area();
+        fig.draw(&root).map_err(|e| fail(&svg_path, &e))?;
+        root.present().map_err(|e| fail(&svg_path, &e))?;
+    }
+    write_atomic(&svg_path, svg.as_bytes())?;
+    let mut written = vec![svg_path];
+    if font().is_ok() {
+        let png_path = with_extension(stem, "png");
+        let mut rgb = vec![0u8; w as usize * h as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+            fig.draw(&root).map_err(|e| fail(&png_path, &e))?;
+            root.present().map_err(|e| fail(&png_path, &e))?;
+        }
+        write_atomic(&png_path, &encode_png(&png_path, w, h, &rgb)?)?;
+        written.push(png_path);
+    }
+    Ok(written)
+}
+
+/// PNG bytes of an 8-bit RGB image.
+fn encode_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| Error::invalid(path, "png", e.to_string()))?;
+    Ok(bytes)
+}
+
+/// The SVG backend, with text laid out by a rough estimate when no font is registered (with
+/// `ab_glyph`, plotters measures text with the registered font only, and would fail).
+pub struct SvgText<'a>(pub SVGBackend<'a>);
+
+mod svg_text {
+    use super::SvgText;
+    use plotters_backend::{
+        BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingBackend, DrawingErrorKind, FontFamily,
+        FontTransform,
+    };
+
+    /// A text style whose layout falls back to an estimate (0.6 em per character).
+    struct Estimated<'s, S>(&'s S);
+
+    impl<S: BackendTextStyle> BackendTextStyle for Estimated<'_, S> {
+        type FontError = S::FontError;
+        fn color(&self) -> BackendColor {
+            self.0.color()
+        }
+        fn size(&self) -> f64 {
+            self.0.size()
+        }
+        fn transform(&self) -> FontTransform {
+            self.0.transform()
+        }
+        fn style(&self) -> plotters_backend::FontStyle {
+            self.0.style()
+        }
+        fn anchor(&self) -> plotters_backend::text_anchor::Pos {
+            self.0.anchor()
+        }
+        fn family(&self) -> FontFamily<'_> {
+            self.0.family()
+        }
+        fn layout_box(&self, text: &str) -> std::result::Result<((i32, i32), (i32, i32)), Self::FontError> {
+            self.0.layout_box(text).or_else(|_| {
+                let em = self.0.size() / 1.24;
+                let w = (0.6 * em * text.chars().count() as f64).round() as i32;
+                Ok(((0, 0), (w, em.round() as i32)))
+            })
+        }
+        fn draw<E, F: FnMut(i32, i32, BackendColor) -> std::result::Result<(), E>>(
+            &self,
+            text: &str,
+            pos: BackendCoord,
+            draw: F,
+        ) -> std::result::Result<std::result::Result<(), E>, Self::FontError> {
+            self.0.draw(text, pos, draw)
+        }
+    }
+
+    impl DrawingBackend for SvgText<'_> {
+        type ErrorType = std::io::Error;
+        fn get_size(&self) -> (u32, u32) {
+            self.0.get_size()
+        }
+        fn ensure_prepared(&mut self) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.ensure_prepared()
+        }
+        fn present(&mut self) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.present()
+        }
+        fn draw_pixel(
+            &mut self,
+            point: BackendCoord,
+            color: BackendColor,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_pixel(point, color)
+        }
+        fn draw_line<S: BackendStyle>(
+            &mut self,
+            from: BackendCoord,
+            to: BackendCoord,
+            style: &S,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_line(from, to, style)
+        }
+        fn draw_rect<S: BackendStyle>(
+            &mut self,
+            upper_left: BackendCoord,
+            bottom_right: BackendCoord,
+            style: &S,
+            fill: bool,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_rect(upper_left, bottom_right, style, fill)
+        }
+        fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+            &mut self,
+            path: I,
+            style: &S,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_path(path, style)
+        }
+        fn draw_circle<S: BackendStyle>(
+            &mut self,
+            center: BackendCoord,
+            radius: u32,
+            style: &S,
+            fill: bool,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_circle(center, radius, style, fill)
+        }
+        fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+            &mut self,
+            vert: I,
+            style: &S,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.fill_polygon(vert, style)
+        }
+        fn draw_text<S: BackendTextStyle>(
+            &mut self,
+            text: &str,
+            style: &S,
+            pos: BackendCoord,
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.draw_text(text, &Estimated(style), pos)
+        }
+        fn estimate_text_size<S: BackendTextStyle>(
+            &self,
+            text: &str,
+            style: &S,
+        ) -> std::result::Result<(u32, u32), DrawingErrorKind<std::io::Error>> {
+            self.0.estimate_text_size(text, &Estimated(style))
+        }
+        fn blit_bitmap(
+            &mut self,
+            pos: BackendCoord,
+            size: (u32, u32),
+            src: &[u8],
+        ) -> std::result::Result<(), DrawingErrorKind<std::io::Error>> {
+            self.0.blit_bitmap(pos, size, src)
+        }
+    }
+}
+
+/// What a legend entry shows before its text.
+#[derive(Clone, Copy)]
+pub enum Swatch {
+    Line(ShapeStyle),
+    Dashed(ShapeStyle),
+    /// A line with a dot on it (a series with point markers).
+    LineDot(ShapeStyle),
+    Circle(ShapeStyle),
+    Cross(ShapeStyle),
+    Patch(RGBAColor),
+}
+
+/// Which corner of `anchor` the legend box is placed at.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Corner {
+    TopLeft,
+    /// The middle of the top edge.
+    Top,
+    TopRight,
+    BottomLeft,
+    BottomRight,
+}
+
+/// Draws a boxed legend with its `corner` at pixel `anchor` of `area`: the entries fill
+/// `columns` columns, row by row.
+pub fn legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    anchor: (i32, i32),
+    corner: Corner,
+    entries: &[(Swatch, String)],
+    font_size: u32,
+    columns: usize,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let style = ("sans-serif", font_size).into_font().color(&BLACK);
+    let columns = columns.clamp(1, entries.len().max(1));
+    let rows = entries.len().div_ceil(columns) as i32;
+    let row = (font_size as f64 * 1.5).round() as i32;
+    let (pad, swatch_w, gap) = (8, 30, 24);
+    let mut col_w = vec![0; columns];
+    for (i, (_, t)) in entries.iter().enumerate() {
+        let w = area.estimate_text_size(t, &style)?.0 as i32 + swatch_w + pad;
+        col_w[i % columns] = col_w[i % columns].max(w);
+    }
+    let w = pad * 2 + col_w.iter().sum::<i32>() + gap * (columns as i32 - 1);
+    let h = pad * 2 + row * rows;
+    let x0 = match corner {
+        Corner::TopLeft | Corner::BottomLeft => anchor.0,
+        Corner::Top => anchor.0 - w / 2,
+        _ => anchor.0 - w,
+    };
+    let y0 = match corner {
+        Corner::TopLeft | Corner::Top | Corner::TopRight => anchor.1,
+        _ => anchor.1 - h,
+    };
+    area.draw(&Rectangle::new([(x0, y0), (x0 + w, y0 + h)], WHITE.mix(0.9).filled()))?;
+    area.draw(&Rectangle::new([(x0, y0), (x0 + w, y0 + h)], BLACK.stroke_width(1)))?;
+    for (i, (swatch, text)) in entries.iter().enumerate() {
+        let (r, c) = ((i / columns) as i32, i % columns);
+        let cy = y0 + pad + row * r + row / 2;
+        let sx0 = x0 + pad + col_w[..c].iter().sum::<i32>() + gap * c as i32;
+        let sx1 = sx0 + swatch_w;
+        let mid = (sx0 + sx1) / 2;
+        match *swatch {
+            Swatch::Line(s) => area.draw(&PathElement::new(vec![(sx0, cy), (sx1, cy)], s))?,
+            Swatch::LineDot(s) => {
+                area.draw(&PathElement::new(vec![(sx0, cy), (sx1, cy)], s))?;
+                let r = if s.stroke_width >= 3 { 5 } else { 3 };
+                area.draw(&Circle::new((mid, cy), r, s.color.filled()))?;
+            }
+            Swatch::Dashed(s) => {
+                for k in 0..3 {
+                    let a = sx0 + k * 12;
+                    area.draw(&PathElement::new(vec![(a, cy), ((a + 7).min(sx1), cy)], s))?;
+                }
+            }
+            Swatch::Circle(s) => area.draw(&Circle::new((mid, cy), 6, s))?,
+            Swatch::Cross(s) => area.draw(&Cross::new((mid, cy), 5, s))?,
+            Swatch::Patch(c) => area.draw(&Rectangle::new([(sx0 + 4, cy - 7), (sx1 - 4, cy + 7)], c.filled()))?,
+        }
+        area.draw(&Text::new(
+            text.clone(),
+            (sx1 + pad, cy),
+            style.clone().pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
+    }
+    Ok(())
 }
 
 /// Distinct values, in order.
@@ -17,37 +348,52 @@ fn distinct<T: PartialOrd + Copy>(mut v: Vec<T>) -> Vec<T> {
     v
 }
 
-/// `accuracy_vs_cameras.svg`.
-pub fn accuracy_vs_cameras(path: &Path, cells: &[CellSummary]) -> Result<()> {
-    let cams = distinct(cells.iter().map(|c| c.cameras).collect());
-    let fps = distinct(cells.iter().map(|c| c.fps).collect());
-    let lo = cells
-        .iter()
-        .map(|c| c.mean_detection_accuracy)
-        .fold(1.0, f64::min)
-        .min(0.9);
-    let mut svg = String::new();
+/// Detection label accuracy against camera count: one line per frame rate and tracker (the MHT
+/// bold, the single-hypothesis tracker thin).
+pub struct AccuracyVsCameras<'a>(pub &'a [CellSummary]);
+
+/// Writes `stem.svg` and `stem.png` (see [`write_figure`]) of [`AccuracyVsCameras`].
+pub fn accuracy_vs_cameras(stem: &Path, cells: &[CellSummary]) -> Result<Vec<PathBuf>> {
+    write_figure(stem, &AccuracyVsCameras(cells))
+}
+
+impl Figure for AccuracyVsCameras<'_> {
+    fn size(&self) -> (u32, u32) {
+        (900, 560)
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
     {
-        let root = SVGBackend::with_string(&mut svg, (900, 560)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-        let mut chart = ChartBuilder::on(&root)
+        let cells = self.0;
+        let cams = distinct(cells.iter().map(|c| c.cameras).collect());
+        let fps = distinct(cells.iter().map(|c| c.fps).collect());
+        let lo = cells
+            .iter()
+            .map(|c| c.mean_detection_accuracy)
+            .fold(1.0, f64::min)
+            .min(0.9);
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(root)
             .caption("Detection label accuracy against camera count", ("sans-serif", 22))
             .margin(16)
-            .x_label_area_size(44)
-            .y_label_area_size(64)
-            .build_cartesian_2d(-0.5f64..(cams.len() as f64 - 0.5), (lo - 0.01)..1.001)
-            .map_err(|e| plot_error(path, e))?;
+            .x_label_area_size(48)
+            .y_label_area_size(72)
+            .build_cartesian_2d(-0.5f64..(cams.len() as f64 - 0.5), (lo - 0.01)..1.001)?;
         chart
             .configure_mesh()
             .x_desc("cameras")
-            .y_desc("detection accuracy")
+            .y_desc("detection accuracy (mean over seeds)")
             .x_labels(cams.len())
             .x_label_formatter(&|x| {
                 cams.get(x.round().max(0.0) as usize)
                     .map_or(String::new(), |c| c.to_string())
             })
-            .draw()
-            .map_err(|e| plot_error(path, e))?;
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        let mut entries = Vec::new();
         for (fi, &f) in fps.iter().enumerate() {
             for t in [TrackerKind::Mht, TrackerKind::Sht] {
                 let pts: Vec<(f64, f64)> = cams
@@ -69,41 +415,44 @@ pub fn accuracy_vs_cameras(path: &Path, cells: &[CellSummary]) -> Result<()> {
                 } else {
                     colour.stroke_width(1)
                 };
-                chart
-                    .draw_series(LineSeries::new(pts, style))
-                    .map_err(|e| plot_error(path, e))?
-                    .label(format!("{} {f} fps", t.name().to_uppercase()))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+                chart.draw_series(LineSeries::new(pts.clone(), style))?;
+                let r = if t == TrackerKind::Mht { 5 } else { 3 };
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, colour.filled())))?;
+                entries.push((Swatch::LineDot(style), format!("{} {f} fps", t.name().to_uppercase())));
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| plot_error(path, e))?;
-        root.present().map_err(|e| plot_error(path, e))?;
+        let (xr, yr) = chart.plotting_area().get_pixel_range();
+        legend(root, (xr.end - 12, yr.end - 12), Corner::BottomRight, &entries, 15, 1)?;
+        Ok(())
     }
-    write_atomic(path, svg.as_bytes())
 }
 
-/// `heatmap.svg`: MHT mean detection accuracy per cameras × frame rate.
-pub fn heatmap(path: &Path, cells: &[CellSummary]) -> Result<()> {
-    let mht: Vec<&CellSummary> = cells.iter().filter(|c| c.tracker == TrackerKind::Mht).collect();
-    let cams = distinct(mht.iter().map(|c| c.cameras).collect());
-    let fps = distinct(mht.iter().map(|c| c.fps).collect());
-    let mut svg = String::new();
+/// MHT mean detection accuracy per cameras × frame rate.
+pub struct Heatmap<'a>(pub &'a [CellSummary]);
+
+/// Writes `stem.svg` and `stem.png` of [`Heatmap`].
+pub fn heatmap(stem: &Path, cells: &[CellSummary]) -> Result<Vec<PathBuf>> {
+    write_figure(stem, &Heatmap(cells))
+}
+
+impl Figure for Heatmap<'_> {
+    fn size(&self) -> (u32, u32) {
+        (720, 520)
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
     {
-        let root = SVGBackend::with_string(&mut svg, (720, 520)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-        let mut chart = ChartBuilder::on(&root)
+        let mht: Vec<&CellSummary> = self.0.iter().filter(|c| c.tracker == TrackerKind::Mht).collect();
+        let cams = distinct(mht.iter().map(|c| c.cameras).collect());
+        let fps = distinct(mht.iter().map(|c| c.fps).collect());
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(root)
             .caption("MHT detection accuracy: cameras × frame rate", ("sans-serif", 22))
             .margin(16)
-            .x_label_area_size(44)
+            .x_label_area_size(48)
             .y_label_area_size(64)
-            .build_cartesian_2d(0f64..cams.len() as f64, 0f64..fps.len() as f64)
-            .map_err(|e| plot_error(path, e))?;
+            .build_cartesian_2d(0f64..cams.len() as f64, 0f64..fps.len() as f64)?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -127,8 +476,9 @@ pub fn heatmap(path: &Path, cells: &[CellSummary]) -> Result<()> {
                     String::new()
                 }
             })
-            .draw()
-            .map_err(|e| plot_error(path, e))?;
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .draw()?;
         for c in &mht {
             let (Some(x), Some(y)) = (
                 cams.iter().position(|&v| v == c.cameras),
@@ -140,23 +490,21 @@ pub fn heatmap(path: &Path, cells: &[CellSummary]) -> Result<()> {
             let t = ((c.mean_detection_accuracy - 0.9) / 0.1).clamp(0.0, 1.0);
             let colour = RGBColor((200.0 * (1.0 - t)) as u8 + 30, (170.0 * t) as u8 + 40, 60);
             let (x, y) = (x as f64, y as f64);
-            chart
-                .draw_series(std::iter::once(Rectangle::new(
-                    [(x, y), (x + 1.0, y + 1.0)],
-                    colour.filled(),
-                )))
-                .map_err(|e| plot_error(path, e))?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    format!("{:.3}", c.mean_detection_accuracy),
-                    (x + 0.3, y + 0.55),
-                    ("sans-serif", 16).into_font().color(&WHITE),
-                )))
-                .map_err(|e| plot_error(path, e))?;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(x, y), (x + 1.0, y + 1.0)],
+                colour.filled(),
+            )))?;
+            chart.draw_series(std::iter::once(Text::new(
+                format!("{:.3}", c.mean_detection_accuracy),
+                (x + 0.5, y + 0.5),
+                ("sans-serif", 16)
+                    .into_font()
+                    .color(&WHITE)
+                    .pos(Pos::new(HPos::Center, VPos::Center)),
+            )))?;
         }
-        root.present().map_err(|e| plot_error(path, e))?;
+        Ok(())
     }
-    write_atomic(path, svg.as_bytes())
 }
 
 #[cfg(test)]
@@ -176,6 +524,15 @@ mod tests {
         }
     }
 
+    /// Width and height from a PNG's IHDR chunk.
+    pub(crate) fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
+        let sig = b"\x89PNG\r\n\x1a\n";
+        (bytes.len() > 24 && &bytes[..8] == sig && &bytes[12..16] == b"IHDR").then(|| {
+            let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+            (be(16), be(20))
+        })
+    }
+
     #[test]
     fn figures_hold_every_series_and_cell() {
         let mut cells = Vec::new();
@@ -187,8 +544,8 @@ mod tests {
         }
         let dir = std::env::temp_dir().join(format!("trellis-plot-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        accuracy_vs_cameras(&dir.join("a.svg"), &cells).unwrap();
-        heatmap(&dir.join("h.svg"), &cells).unwrap();
+        let a_files = accuracy_vs_cameras(&dir.join("a"), &cells).unwrap();
+        let h_files = heatmap(&dir.join("h"), &cells).unwrap();
         let a = std::fs::read_to_string(dir.join("a.svg")).unwrap();
         let h = std::fs::read_to_string(dir.join("h.svg")).unwrap();
         assert!(a.starts_with("<svg") && h.starts_with("<svg"));
@@ -199,6 +556,16 @@ mod tests {
         let values: Vec<&str> = h.lines().map(str::trim).filter(|l| l.starts_with("0.9")).collect();
         assert_eq!(values.len(), 6, "{values:?}");
         assert!(!values.contains(&"0.910"), "an SHT value in the MHT heat map");
+        // With the font, a PNG of the figure's size beside each SVG.
+        if font().is_ok() {
+            for (files, size) in [(&a_files, (900, 560)), (&h_files, (720, 520))] {
+                assert_eq!(files.len(), 2, "{files:?}");
+                let png = std::fs::read(&files[1]).unwrap();
+                assert_eq!(png_size(&png), Some(size), "{}", files[1].display());
+            }
+        } else {
+            assert_eq!(a_files.len(), 1);
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

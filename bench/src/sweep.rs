@@ -289,17 +289,23 @@ pub fn summary_markdown(cells: &[CellSummary]) -> String {
     s
 }
 
-/// Writes `runs.csv`, `summary.md`, `summary.json` and the two SVG figures into `out`
-/// (atomically, file by file).
-pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
+/// Writes `runs.csv`, `summary.md` and `summary.json` into `out` (atomically, file by file).
+pub fn write_tables(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let cells = summarise(runs);
     write_atomic(&out.join("runs.csv"), runs_csv(runs).as_bytes())?;
     write_atomic(&out.join("summary.md"), summary_markdown(&cells).as_bytes())?;
     let json = serde_json::to_string_pretty(&cells).expect("summary serialises");
     write_atomic(&out.join("summary.json"), json.as_bytes())?;
-    crate::plot::accuracy_vs_cameras(&out.join("accuracy_vs_cameras.svg"), &cells)?;
-    crate::plot::heatmap(&out.join("heatmap.svg"), &cells)?;
+    Ok(cells)
+}
+
+/// [`write_tables`], then the two figures, `accuracy_vs_cameras` and `heatmap`, as SVG and
+/// (when the font is there, see [`crate::plot::font`]) PNG.
+pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
+    let cells = write_tables(out, runs)?;
+    crate::plot::accuracy_vs_cameras(&out.join("accuracy_vs_cameras"), &cells)?;
+    crate::plot::heatmap(&out.join("heatmap"), &cells)?;
     Ok(cells)
 }
 

@@ -1,0 +1,284 @@
+//! `trellis demo`: the paper's scenario end to end — simulate `scenes/paper.toml`, track it
+//! with the MHT and with I = J = 1, score both — and the paper's figures from this very run
+//! (`DIR/figures/`, see `trellis_bench::figures`), plus a small accuracy-against-cameras sweep.
+use crate::cli::{print_summary, progress_bar, run_tracker, simulate_to, warn_if_no_font};
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use trellis_bench::figures::{self, choose_frame, FrameScene, Recording};
+use trellis_bench::sweep::{parse_seeds, run_sweep, summary_markdown, write_tables, SweepSpec, TrackerKind};
+use trellis_sim::Overrides;
+use trellis_tracker::error::write_atomic;
+use trellis_tracker::input::ObservedSequence;
+use trellis_tracker::results::{write_results, Summary};
+use trellis_tracker::run::TrackRun;
+use trellis_tracker::{Tracker, TrackerConfig};
+
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Where to write everything.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Length of the tracked sequence in seconds [default: the scene's, 20 s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Length in seconds of each run of the accuracy-against-cameras sweep
+    /// (cameras 1–4 at 25 fps, MHT and SHT).
+    #[arg(long, default_value_t = 8.0)]
+    pub sweep_duration: f64,
+    /// Seeds of that sweep: a range `1..2` (inclusive) or a list `1,2,7`.
+    #[arg(long, default_value = "1..2")]
+    pub sweep_seeds: String,
+}
+
+/// Frames on each side of the chosen frame in the trellis figure.
+const HALF_WINDOW: usize = 5;
+
+/// Tracks `seq` as `trellis_tracker::run::track_sequence` does — the same loop and summary —
+/// but keeps every frame's hypotheses for the figures (`track_sequence` consumes its tracker,
+/// so its trellis cannot be read afterwards).
+fn track_recording(seq: ObservedSequence, cfg: TrackerConfig, pb: &ProgressBar) -> (TrackRun, Recording) {
+    let ObservedSequence {
+        meta,
+        rig,
+        subject,
+        observations,
+        mut warnings,
+    } = seq;
+    let (states, hypotheses) = (cfg.states, cfg.hypotheses);
+    let mut tracker = Tracker::new(subject, rig, cfg, meta.fps);
+    let mut online = Vec::with_capacity(meta.frames);
+    let t = Instant::now();
+    for frame in &observations.frames {
+        if let Some(r) = tracker.push(&frame.cameras) {
+            online.push(r);
+        }
+        pb.inc(1);
+    }
+    let elapsed = t.elapsed().as_secs_f64();
+    let recording = Recording {
+        frames: (0..tracker.frames()).map(|k| tracker.hypotheses(k)).collect(),
+    };
+    let best = tracker.best_path();
+    online.extend(best.iter().skip(online.len()).cloned());
+    let stage = tracker.stage_times();
+    let n = meta.frames.max(1) as f64;
+    warnings.extend(tracker.warnings().iter().cloned());
+    let summary = Summary {
+        frames: meta.frames,
+        ms_per_frame: 1e3 * elapsed / n,
+        states,
+        hypotheses,
+        fps: meta.fps,
+        stage_ms_per_frame: [
+            ("association", stage.association),
+            ("visibility", stage.visibility),
+            ("solving", stage.solving),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
+        .collect(),
+        warnings: warnings.len(),
+    };
+    let run = TrackRun {
+        best,
+        online,
+        summary,
+        subject: tracker.into_subject(),
+        warnings,
+    };
+    (run, recording)
+}
+
+fn step(i: usize, what: &str) {
+    println!("[{i}/4] {what}");
+}
+
+pub fn demo(args: &DemoArgs) -> Result<()> {
+    let start = Instant::now();
+    let out = &args.out;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scene = root.join("scenes/paper.toml");
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let sweep_seeds = parse_seeds(&args.sweep_seeds)
+        .with_context(|| format!("--sweep-seeds `{}`: expected `a..b` or `a,b,c`", args.sweep_seeds))?;
+    let fig_dir = out.join("figures");
+    std::fs::create_dir_all(&fig_dir).with_context(|| format!("creating {}", fig_dir.display()))?;
+
+    step(1, "simulating scenes/paper.toml");
+    let dir = out.join("paper");
+    let t = Instant::now();
+    let overrides = Overrides {
+        duration: args.duration,
+        ..Overrides::default()
+    };
+    let seq = simulate_to(&scene, &overrides, &dir, false)?;
+    print_summary(&seq, &dir, t.elapsed().as_secs_f64());
+
+    step(2, "tracking with the MHT and with I = J = 1, scoring both");
+    let default = TrackerConfig::default();
+    let (mht_dir, sht_dir) = (out.join("paper-mht"), out.join("paper-sht"));
+    let input = ObservedSequence::load(&dir)?;
+    let (rig, detections, fps) = (input.rig.clone(), input.observations.clone(), input.meta.fps);
+    let pb = progress_bar(input.meta.frames, "tracking (MHT)");
+    let (mht, recording) = track_recording(input, default.clone(), &pb);
+    pb.finish_and_clear();
+    for w in mht.warnings.iter().take(5) {
+        eprintln!("warning: {w}");
+    }
+    write_results(&mht_dir, &mht.best, Some(&mht.online), &mht.subject, fps, &mht.summary)
+        .with_context(|| format!("writing {}", mht_dir.display()))?;
+    let sht_cfg = TrackerConfig {
+        states: 1,
+        hypotheses: 1,
+        ..default.clone()
+    };
+    let sht = run_tracker(ObservedSequence::load(&dir)?, sht_cfg, true);
+    write_results(&sht_dir, &sht.best, Some(&sht.online), &sht.subject, fps, &sht.summary)
+        .with_context(|| format!("writing {}", sht_dir.display()))?;
+    println!();
+    println!("| tracker | detection accuracy | frame accuracy | marker recall | false-alarm rejection | label swaps | 3D marker RMSE | ms/frame |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for (name, what, res) in [
+        (
+            "MHT",
+            format!("I = {}, J = {}", default.states, default.hypotheses),
+            &mht_dir,
+        ),
+        ("SHT", "I = 1, J = 1".to_string(), &sht_dir),
+    ] {
+        let s = trellis_bench::score::score(res, &dir)?;
+        println!(
+            "| {name} ({what}) | {:.4} | {:.3} | {:.4} | {:.4} | {} | {:.0} mm | {:.2} |",
+            s.detection_accuracy,
+            s.frame_accuracy,
+            s.marker_recall,
+            s.false_alarm_rejection,
+            s.label_swaps,
+            s.marker_rmse_mm,
+            s.ms_per_frame
+        );
+    }
+    println!();
+
+    step(
+        3,
+        "drawing the hypotheses at a frame where they disagree, and the trellis",
+    );
+    let mut files: Vec<PathBuf> = Vec::new();
+    match choose_frame(&recording, Some(&sht.best), Some(&seq.truth.labels), HALF_WINDOW + 1) {
+        None => eprintln!("warning: no frame with two hypotheses that label it differently: no hypothesis figures"),
+        Some(choice) => {
+            let k = choice.frame;
+            let hyps = &recording.frames[k];
+            println!(
+                "  frame {k} ({:.2} s): {} hypotheses, #2 at Δ log p = {:.2}; the final best path went through #{}{}",
+                k as f64 / fps,
+                hyps.len(),
+                choice.gap,
+                choice.final_rank + 1,
+                if choice.differs_from_sht {
+                    "; the single-hypothesis tracker labelled it otherwise"
+                } else {
+                    ""
+                }
+            );
+            let frame_scene = FrameScene {
+                subject: &mht.subject,
+                rig: &rig,
+                frame: k,
+                fps,
+                detections: &detections.frames[k].cameras,
+                hypotheses: hyps,
+                final_rank: Some(choice.final_rank),
+                truth: seq.truth.labels.get(k).map(Vec::as_slice),
+            };
+            files.extend(figures::camera_views(&fig_dir.join("camera_views"), &frame_scene)?);
+            files.extend(figures::top_hypotheses(&fig_dir.join("hypotheses"), &frame_scene)?);
+            let window = k.saturating_sub(HALF_WINDOW)..k + HALF_WINDOW + 1;
+            files.extend(figures::trellis(&fig_dir.join("trellis"), &recording, window, k, fps)?);
+            let path = fig_dir.join("chosen_frame.json");
+            write_atomic(&path, chosen_json(&choice, hyps, &mht.subject.marker_names).as_bytes())?;
+            files.push(path);
+        }
+    }
+
+    step(4, "sweeping cameras 1–4 at 25 fps, MHT and SHT");
+    let spec = SweepSpec {
+        scene: scene.clone(),
+        cameras: vec![1, 2, 3, 4],
+        fps: vec![25.0],
+        seeds: sweep_seeds,
+        trackers: vec![TrackerKind::Mht, TrackerKind::Sht],
+        duration: Some(args.sweep_duration),
+        shard: None,
+    };
+    let sweep_dir = out.join("sweep");
+    std::fs::create_dir_all(&sweep_dir).with_context(|| format!("creating {}", sweep_dir.display()))?;
+    let work = sweep_dir.join(format!(".work-{}", std::process::id()));
+    let pb = ProgressBar::new(spec.cells().len() as u64);
+    pb.set_style(
+        ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} runs (eta {eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let runs = run_sweep(&spec, &work, &|| pb.inc(1));
+    let _ = std::fs::remove_dir_all(&work);
+    let runs = runs?;
+    pb.finish_and_clear();
+    let cells = write_tables(&sweep_dir, &runs)?;
+    print!("{}", summary_markdown(&cells));
+    files.extend(trellis_bench::plot::accuracy_vs_cameras(
+        &fig_dir.join("accuracy_vs_cameras"),
+        &cells,
+    )?);
+
+    warn_if_no_font();
+    println!(
+        "wrote the sequence to {}, the results to {} and {}, the sweep's tables to {}",
+        dir.display(),
+        mht_dir.display(),
+        sht_dir.display(),
+        sweep_dir.display()
+    );
+    println!("figures:");
+    for f in &files {
+        println!("  {}", f.display());
+    }
+    println!("in {:.1} s", start.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// `chosen_frame.json`: the frame, why it was chosen, and each hypothesis' labels there (per
+/// camera, per detection: marker name or `FA`).
+fn chosen_json(choice: &figures::Choice, hyps: &[trellis_tracker::Hypothesis], names: &[String]) -> String {
+    let hypotheses: Vec<serde_json::Value> = hyps
+        .iter()
+        .enumerate()
+        .map(|(i, h)| {
+            let labels: Vec<Vec<&str>> = h
+                .labels
+                .iter()
+                .map(|c| c.iter().map(|l| l.map_or("FA", |m| names[m].as_str())).collect())
+                .collect();
+            serde_json::json!({
+                "rank": i + 1,
+                "log_prob": h.log_prob,
+                "parent": h.parent,
+                "merged": h.merged.len(),
+                "labels": labels,
+            })
+        })
+        .collect();
+    let v = serde_json::json!({
+        "frame": choice.frame,
+        "final_rank": choice.final_rank + 1,
+        "gap": choice.gap,
+        "differs_from_sht": choice.differs_from_sht,
+        "disputed": figures::disputed(hyps, figures::TOP),
+        "hypotheses": hypotheses,
+    });
+    serde_json::to_string_pretty(&v).expect("serialises")
+}
