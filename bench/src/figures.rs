@@ -423,22 +423,22 @@ where
         w * h
     };
     let base = area.get_base_pixel();
-    let mut taken: Vec<Box2> = points.iter().map(|&(x, y)| (x - 8, y - 8, x + 8, y + 8)).collect();
+    let mut taken: Vec<Box2> = points.iter().map(|&(x, y)| (x - 11, y - 11, x + 11, y + 11)).collect();
     for t in tags {
         let (w, h) = area.estimate_text_size(&t.text, &t.style)?;
         let (w, h) = (w as i32, h as i32);
         let (x, y) = t.at;
         let offsets = [
-            (10, -h / 2),
-            (8, -h - 4),
-            (8, 4),
-            (-w - 10, -h / 2),
-            (-w - 8, -h - 4),
-            (-w - 8, 4),
-            (-w / 2, -h - 10),
-            (-w / 2, 10),
+            (12, -h / 2),
+            (10, -h - 6),
+            (10, 6),
+            (-w - 12, -h / 2),
+            (-w - 10, -h - 6),
+            (-w - 10, 6),
+            (-w / 2, -h - 12),
+            (-w / 2, 12),
         ];
-        let (mut best, mut best_cost) = ((x + 10, y - h / 2), i32::MAX);
+        let (mut best, mut best_cost) = ((x + 12, y - h / 2), i32::MAX);
         for (dx, dy) in offsets {
             let b = (x + dx, y + dy, x + dx + w, y + dy + h);
             let cost: i32 = taken.iter().map(|&o| overlap(b, o)).sum();

@@ -341,6 +341,16 @@ where
     Ok(())
 }
 
+/// Line colours, one per frame rate (distinct on white and for most colour-blind readers).
+const SERIES: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
 /// Distinct values, in order.
 fn distinct<T: PartialOrd + Copy>(mut v: Vec<T>) -> Vec<T> {
     v.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
@@ -349,7 +359,7 @@ fn distinct<T: PartialOrd + Copy>(mut v: Vec<T>) -> Vec<T> {
 }
 
 /// Detection label accuracy against camera count: one line per frame rate and tracker (the MHT
-/// bold, the single-hypothesis tracker thin).
+/// bold, the single-hypothesis tracker thin and dashed).
 pub struct AccuracyVsCameras<'a>(pub &'a [CellSummary]);
 
 /// Writes `stem.svg` and `stem.png` (see [`write_figure`]) of [`AccuracyVsCameras`].
@@ -409,16 +419,22 @@ impl Figure for AccuracyVsCameras<'_> {
                 if pts.is_empty() {
                     continue;
                 }
-                let colour = Palette99::pick(fi).to_rgba();
+                let colour = SERIES[fi % SERIES.len()].to_rgba();
                 let style = if t == TrackerKind::Mht {
                     colour.stroke_width(3)
                 } else {
                     colour.stroke_width(1)
                 };
-                chart.draw_series(LineSeries::new(pts.clone(), style))?;
                 let r = if t == TrackerKind::Mht { 5 } else { 3 };
+                let swatch = if t == TrackerKind::Mht {
+                    chart.draw_series(LineSeries::new(pts.clone(), style))?;
+                    Swatch::LineDot(style)
+                } else {
+                    chart.draw_series(DashedLineSeries::new(pts.clone(), 8, 5, style))?;
+                    Swatch::Dashed(style)
+                };
                 chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, colour.filled())))?;
-                entries.push((Swatch::LineDot(style), format!("{} {f} fps", t.name().to_uppercase())));
+                entries.push((swatch, format!("{} {f} fps", t.name().to_uppercase())));
             }
         }
         let (xr, yr) = chart.plotting_area().get_pixel_range();
