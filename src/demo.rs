@@ -12,8 +12,8 @@ use trellis_bench::sweep::{parse_seeds, run_sweep, summary_markdown, write_table
 use trellis_sim::Overrides;
 use trellis_tracker::error::write_atomic;
 use trellis_tracker::input::ObservedSequence;
-use trellis_tracker::results::{write_results, Summary};
-use trellis_tracker::run::TrackRun;
+use trellis_tracker::results::write_results;
+use trellis_tracker::run::{track_sequence_with, TrackRun};
 use trellis_tracker::{Tracker, TrackerConfig};
 
 #[derive(Args)]
@@ -36,59 +36,12 @@ pub struct DemoArgs {
 /// Frames on each side of the chosen frame in the trellis figure.
 const HALF_WINDOW: usize = 5;
 
-/// Tracks `seq` as `trellis_tracker::run::track_sequence` does — the same loop and summary —
-/// but keeps every frame's hypotheses for the figures (`track_sequence` consumes its tracker,
-/// so its trellis cannot be read afterwards).
+/// Tracks `seq` and keeps every frame's hypotheses for the figures.
 fn track_recording(seq: ObservedSequence, cfg: TrackerConfig, pb: &ProgressBar) -> (TrackRun, Recording) {
-    let ObservedSequence {
-        meta,
-        rig,
-        subject,
-        observations,
-        mut warnings,
-    } = seq;
-    let (states, hypotheses) = (cfg.states, cfg.hypotheses);
-    let mut tracker = Tracker::new(subject, rig, cfg, meta.fps);
-    let mut online = Vec::with_capacity(meta.frames);
-    let t = Instant::now();
-    for frame in &observations.frames {
-        if let Some(r) = tracker.push(&frame.cameras) {
-            online.push(r);
-        }
-        pb.inc(1);
-    }
-    let elapsed = t.elapsed().as_secs_f64();
-    let recording = Recording {
-        frames: (0..tracker.frames()).map(|k| tracker.hypotheses(k)).collect(),
-    };
-    let best = tracker.best_path();
-    online.extend(best.iter().skip(online.len()).cloned());
-    let stage = tracker.stage_times();
-    let n = meta.frames.max(1) as f64;
-    warnings.extend(tracker.warnings().iter().cloned());
-    let summary = Summary {
-        frames: meta.frames,
-        ms_per_frame: 1e3 * elapsed / n,
-        states,
-        hypotheses,
-        fps: meta.fps,
-        stage_ms_per_frame: [
-            ("association", stage.association),
-            ("visibility", stage.visibility),
-            ("solving", stage.solving),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
-        .collect(),
-        warnings: warnings.len(),
-    };
-    let run = TrackRun {
-        best,
-        online,
-        summary,
-        subject: tracker.into_subject(),
-        warnings,
-    };
+    let mut recording = Recording { frames: Vec::new() };
+    let run = track_sequence_with(seq, cfg, &|| pb.inc(1), &mut |tracker: &Tracker| {
+        recording.frames = (0..tracker.frames()).map(|k| tracker.hypotheses(k)).collect();
+    });
     (run, recording)
 }
 

@@ -453,7 +453,9 @@ impl Tracker {
                 }
             })
             .collect();
-        if parent == 0 {
+        // Beyond the first association, the best parent also tries a wide-gate one (J = 1 is
+        // the single-hypothesis tracker: one association per frame, nothing else).
+        if parent == 0 && self.cfg.hypotheses > 1 {
             let t = Instant::now();
             let weak = Prior::diagonal(pred.clone(), &q_std.iter().map(|v| v * 10.0).collect::<Vec<_>>());
             let p = prior.as_ref().unwrap_or(&weak);
@@ -643,7 +645,7 @@ impl Tracker {
             .map(|(i, n)| (i, n.log_prob));
         // Limbs the best candidate leaves suspect for a second frame are re-acquired.
         let mut top_check = None;
-        if tracking && self.poor < 3 {
+        if tracking && self.poor < 3 && self.cfg.hypotheses > 1 {
             if let Some(top) = cands
                 .iter()
                 .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
@@ -652,35 +654,6 @@ impl Tracker {
                 let t = Instant::now();
                 let checks = self.check_limbs(&mut solver, &frame, &top.qpos, &top.assoc);
                 let fresh = self.reacquire(&frame, top, &checks, &prev);
-                if std::env::var("TR_DEBUG").ok().and_then(|v| v.parse::<usize>().ok()) == Some(k) {
-                    let names = &self.subject.marker_names;
-                    let show = |a: &[CameraAssociation]| -> String {
-                        a.iter()
-                            .enumerate()
-                            .map(|(c, x)| {
-                                format!(
-                                    "c{c}[{}]",
-                                    x.iter()
-                                        .enumerate()
-                                        .map(|(m, d)| format!("{}:{}", names[m], d.map_or("-".into(), |d| d.to_string())))
-                                        .collect::<Vec<_>>()
-                                        .join(" ")
-                                )
-                            })
-                            .collect::<Vec<_>>()
-                            .join(" ")
-                    };
-                    eprintln!("frame {k} top lp {:.2} suspects {:?} prev {:?}", top.log_prob, checks.iter().map(|c| c.suspect).collect::<Vec<_>>(), self.suspect);
-                    eprintln!("  top {}", show(&top.assoc));
-                    for c in &fresh {
-                        eprintln!("  re  {:.2} {}", c.log_prob - top.log_prob, show(&c.assoc));
-                    }
-                    let mut sorted: Vec<&Candidate> = cands.iter().collect();
-                    sorted.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob));
-                    for c in sorted.iter().take(6) {
-                        eprintln!("  cand {:.2} rank {:?} {}", c.log_prob - top.log_prob, c.rank, show(&c.assoc));
-                    }
-                }
                 self.times.solving += t.elapsed().as_secs_f64();
                 top_check = Some((top.assoc.clone(), top.qpos.clone(), checks));
                 cands.extend(fresh);
@@ -867,11 +840,13 @@ impl Tracker {
     }
 
     /// Frame `k` of the path `idx` (node indices, by frame), relabelled between its
-    /// neighbours on the path where that explains it better.
+    /// neighbours on the path where that explains it better. Relabelling revises a frame in
+    /// the light of the next, so the single-hypothesis tracker (I = 1), which by definition
+    /// commits each frame once, does not.
     fn smoothed(&self, solver: &mut PoseSolver, k: usize, idx: &dyn Fn(usize) -> usize) -> FrameResult {
         let node = &self.history[k][idx(k)];
         let pose = |f: usize| self.history[f][idx(f)].qpos.as_deref();
-        if k > 0 && k + 1 < self.history.len() {
+        if self.cfg.states > 1 && k > 0 && k + 1 < self.history.len() {
             if let (Some(b), Some(a)) = (pose(k - 1), pose(k + 1)) {
                 if let Some((q, assoc)) = self.relabel(solver, k, node, b, a) {
                     return FrameResult {

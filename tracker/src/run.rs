@@ -20,6 +20,17 @@ pub struct TrackRun {
 
 /// Tracks `seq` with `cfg`; `progress()` is called after each frame.
 pub fn track_sequence(seq: ObservedSequence, cfg: TrackerConfig, progress: &dyn Fn()) -> TrackRun {
+    track_sequence_with(seq, cfg, progress, &mut |_| {})
+}
+
+/// [`track_sequence`], handing the tracker to `inspect` after the last frame (to read its
+/// trellis of hypotheses, say) before it is taken apart.
+pub fn track_sequence_with(
+    seq: ObservedSequence,
+    cfg: TrackerConfig,
+    progress: &dyn Fn(),
+    inspect: &mut dyn FnMut(&Tracker),
+) -> TrackRun {
     let ObservedSequence {
         meta,
         rig,
@@ -38,6 +49,7 @@ pub fn track_sequence(seq: ObservedSequence, cfg: TrackerConfig, progress: &dyn 
         progress();
     }
     let elapsed = t.elapsed().as_secs_f64();
+    inspect(&tracker);
     let best = tracker.best_path();
     online.extend(best.iter().skip(online.len()).cloned());
     let stage = tracker.stage_times();

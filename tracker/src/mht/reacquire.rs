@@ -126,7 +126,7 @@ impl Tracker {
         // (limb, seed kind): the A-pose limb, then aims at the nearest unexplained detections.
         let mut jobs: Vec<(usize, Option<Target>)> = Vec::new();
         for (l, check) in checks.iter().enumerate() {
-            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= std::env::var("TR_SUS").ok().and_then(|v| v.parse().ok()).unwrap_or(1)) {
+            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= 1) {
                 continue;
             }
             jobs.push((l, None));
@@ -153,7 +153,8 @@ impl Tracker {
         for (d, q) in q_std.iter().enumerate() {
             p_pred[(d, d)] += q * q;
         }
-        let motion = Prior::from_covariance(pred.clone(), &p_pred).unwrap_or_else(|| Prior::diagonal(pred.clone(), &q_std));
+        let motion =
+            Prior::from_covariance(pred.clone(), &p_pred).unwrap_or_else(|| Prior::diagonal(pred.clone(), &q_std));
         let a_pose = s.a_pose(0.0, 0.0, 0.0);
         jobs.par_iter()
             .enumerate()
@@ -186,11 +187,12 @@ impl Tracker {
                         }
                     }
                     let prior = Prior::diagonal(seed.clone(), &std);
-                    let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &LIMB_WIDE, |v| Spread::Limb {
-                        markers: &limb.markers,
-                        spread: v,
-                        still: STILL,
-                    });
+                    let (q, assoc, information) =
+                        self.refine(solver, frame, seed, &prior, &LIMB_WIDE, |v| Spread::Limb {
+                            markers: &limb.markers,
+                            spread: v,
+                            still: STILL,
+                        });
                     let ll = self.log_likelihood(solver, &q, frame, &assoc);
                     // The ordinary prior on every dof but the limb's, plus the jump.
                     let mut d = vec![0.0; s.nv];
@@ -203,7 +205,7 @@ impl Tracker {
                         cov: self.posterior(information.as_ref(), None),
                         velocity: Some(v),
                         assoc,
-                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - std::env::var("TR_JUMP").ok().and_then(|v| v.parse().ok()).unwrap_or(JUMP),
+                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
                         parent: Some(parent),
                         predicted: Some(pred.clone()),
                         rank: (usize::MAX - 2, i),

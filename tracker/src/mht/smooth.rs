@@ -102,10 +102,7 @@ impl Tracker {
                     let own = (dets[*q] - u).norm();
                     own < AGREE_PX && !closer(&dets[*q], own)
                 }
-                (None, Some(u)) => !dets
-                    .iter()
-                    .zip(&taken)
-                    .any(|(z, &t)| !t && (z - u).norm() < AGREE_PX),
+                (None, Some(u)) => !dets.iter().zip(&taken).any(|(z, &t)| !t && (z - u).norm() < AGREE_PX),
             })
         })
     }
