@@ -1,0 +1,119 @@
+//! The paper's own case (Ringer & Lasenby 2002): a toe marker, unseen in a camera, reappears
+//! right next to its ankle, which is occluded there. Labelling by proximity — all a single
+//! hypothesis can do — calls it the ankle; the MHT keeps the toe alternative, and once the
+//! next frame arrives its best path revises the earlier frame.
+//!
+//! The sequence is the simulator's, so its occlusions are geometrically right: `scenes/paper.toml`,
+//! seed 2, 7 s, where at frame 153 the right toe reappears in camera 1 beside the occluded
+//! right ankle. The test first checks that premise against the truth, so a change to the
+//! simulator that moves the moment fails with a clear message; `cargo run --release -p
+//! trellis-tracker --example find_toe -- SEQDIR...` lists such moments in other sequences.
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::Command;
+use trellis_tracker::input::ObservedSequence;
+use trellis_tracker::{Tracker, TrackerConfig};
+
+const SEED: &str = "2";
+const K: usize = 153;
+const CAMERA: usize = 1;
+
+fn csv(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect()
+}
+
+/// Tracks with `cfg`; returns the label (marker index) of detection `d` of frame K by the
+/// best hypothesis of frame K, by the best path once frame K + 1 is in, and at the end.
+fn track(seq: &Path, cfg: TrackerConfig, d: usize) -> [Option<usize>; 3] {
+    let s = ObservedSequence::load(seq).unwrap();
+    let frames = s.observations.frames;
+    let mut tracker = Tracker::new(s.subject, s.rig, cfg, s.meta.fps);
+    let mut out = [None; 3];
+    for (k, f) in frames.iter().enumerate() {
+        tracker.push(&f.cameras);
+        if k == K {
+            out[0] = tracker.hypotheses(K)[0].labels[CAMERA][d];
+        }
+        if k == K + 1 {
+            out[1] = tracker.best_path()[K].labels[CAMERA][d];
+        }
+    }
+    out[2] = tracker.best_path()[K].labels[CAMERA][d];
+    out
+}
+
+#[test]
+fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_an_ankle() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
+    let o = Command::new(env!("CARGO_BIN_EXE_trellis"))
+        .args(["simulate", "--scene", scene.to_str().unwrap(), "--seed", SEED, "--duration", "7"])
+        .args(["--out", seq.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    // The premise, from the truth: at frame K camera 1 sees the right toe, which it did not
+    // see at K − 1, and does not see the right ankle, which the body hides.
+    let labels: HashMap<(usize, usize, usize), String> = csv(&seq.join("truth/labels.csv"))
+        .into_iter()
+        .skip(1)
+        .map(|r| ((r[0].parse().unwrap(), r[1].parse().unwrap(), r[2].parse().unwrap()), r[3].clone()))
+        .collect();
+    let label = |f: usize, d: usize| labels.get(&(f, CAMERA, d)).map(String::as_str);
+    let d = (0..40)
+        .find(|&d| label(K, d) == Some("RTOE"))
+        .expect("premise: camera 1 sees RTOE at frame 153");
+    assert!((0..40).all(|e| label(K - 1, e) != Some("RTOE")), "premise: RTOE reappears at frame 153");
+    let vis = csv(&seq.join("truth/visibility.csv"));
+    let ank = vis[0].iter().position(|h| h == "RANK").unwrap();
+    let row = vis
+        .iter()
+        .find(|r| r[0] == K.to_string() && r[1] == CAMERA.to_string())
+        .unwrap();
+    assert_eq!(row[ank], "0", "premise: RANK is occluded in camera 1 at frame 153");
+    // … and next to where the ankle is (the toe–ankle distance, seen from camera 1).
+    let obs = ObservedSequence::load(&seq).unwrap();
+    let cam = &obs.rig.cameras[CAMERA];
+    let ankle = csv(&seq.join("truth/markers.csv"))
+        .into_iter()
+        .find(|r| r[0] == K.to_string() && r[1] == "RANK")
+        .map(|r| nalgebra::Point3::new(r[2].parse().unwrap(), r[3].parse().unwrap(), r[4].parse().unwrap()))
+        .unwrap();
+    let toe_uv = obs.observations.frames[K].cameras[CAMERA][d];
+    let gap = (toe_uv - cam.project(&ankle).unwrap()).norm();
+    assert!(gap < 16.0, "premise: the toe's detection is {gap:.1} px from the hidden ankle");
+    let names = &obs.subject.marker_names;
+    let rtoe = names.iter().position(|m| m == "RTOE");
+    let name = |l: Option<usize>| l.map_or("FA", |m| names[m].as_str());
+
+    let sht = TrackerConfig {
+        states: 1,
+        hypotheses: 1,
+        ..TrackerConfig::default()
+    };
+    let [sht_k, sht_next, sht_end] = track(&seq, sht, d);
+    // The MHT with its defaults: were they I = J = 1, the assertions below would fail.
+    let [mht_k, mht_next, mht_end] = track(&seq, TrackerConfig::default(), d);
+    eprintln!(
+        "toe {gap:.1} px from the hidden ankle; SHT: {} → {} → {}; MHT: {} → {} → {}",
+        name(sht_k),
+        name(sht_next),
+        name(sht_end),
+        name(mht_k),
+        name(mht_next),
+        name(mht_end)
+    );
+    // The single-hypothesis tracker takes the nearest explanation, and never revises it.
+    assert!(sht_k != rtoe && sht_end != rtoe, "the single-hypothesis tracker should mislabel the toe");
+    // The MHT's best at frame K is wrong too, but one frame later its best path is right,
+    // and stays right.
+    assert_ne!(mht_k, rtoe, "at frame 153 itself the toe should still look like the ankle");
+    assert_eq!(mht_next, rtoe, "the best path at frame 154 should revise frame 153 to RTOE");
+    assert_eq!(mht_end, rtoe, "the final best path should label frame 153's toe RTOE");
+}
