@@ -52,7 +52,15 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let seq = tmp.path().join("seq");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
     let o = Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(["simulate", "--scene", scene.to_str().unwrap(), "--seed", SEED, "--duration", "7"])
+        .args([
+            "simulate",
+            "--scene",
+            scene.to_str().unwrap(),
+            "--seed",
+            SEED,
+            "--duration",
+            "7",
+        ])
         .args(["--out", seq.to_str().unwrap()])
         .output()
         .unwrap();
@@ -63,13 +71,21 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let labels: HashMap<(usize, usize, usize), String> = csv(&seq.join("truth/labels.csv"))
         .into_iter()
         .skip(1)
-        .map(|r| ((r[0].parse().unwrap(), r[1].parse().unwrap(), r[2].parse().unwrap()), r[3].clone()))
+        .map(|r| {
+            (
+                (r[0].parse().unwrap(), r[1].parse().unwrap(), r[2].parse().unwrap()),
+                r[3].clone(),
+            )
+        })
         .collect();
     let label = |f: usize, d: usize| labels.get(&(f, CAMERA, d)).map(String::as_str);
     let d = (0..40)
         .find(|&d| label(K, d) == Some("RTOE"))
         .expect("premise: camera 1 sees RTOE at frame 153");
-    assert!((0..40).all(|e| label(K - 1, e) != Some("RTOE")), "premise: RTOE reappears at frame 153");
+    assert!(
+        (0..40).all(|e| label(K - 1, e) != Some("RTOE")),
+        "premise: RTOE reappears at frame 153"
+    );
     let vis = csv(&seq.join("truth/visibility.csv"));
     let ank = vis[0].iter().position(|h| h == "RANK").unwrap();
     let row = vis
@@ -87,7 +103,10 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         .unwrap();
     let toe_uv = obs.observations.frames[K].cameras[CAMERA][d];
     let gap = (toe_uv - cam.project(&ankle).unwrap()).norm();
-    assert!(gap < 16.0, "premise: the toe's detection is {gap:.1} px from the hidden ankle");
+    assert!(
+        gap < 16.0,
+        "premise: the toe's detection is {gap:.1} px from the hidden ankle"
+    );
     let names = &obs.subject.marker_names;
     let rtoe = names.iter().position(|m| m == "RTOE");
     let name = |l: Option<usize>| l.map_or("FA", |m| names[m].as_str());
@@ -110,10 +129,19 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         name(mht_end)
     );
     // The single-hypothesis tracker takes the nearest explanation, and never revises it.
-    assert!(sht_k != rtoe && sht_end != rtoe, "the single-hypothesis tracker should mislabel the toe");
+    assert!(
+        sht_k != rtoe && sht_end != rtoe,
+        "the single-hypothesis tracker should mislabel the toe"
+    );
     // The MHT's best at frame K is wrong too, but one frame later its best path is right,
     // and stays right.
-    assert_ne!(mht_k, rtoe, "at frame 153 itself the toe should still look like the ankle");
-    assert_eq!(mht_next, rtoe, "the best path at frame 154 should revise frame 153 to RTOE");
+    assert_ne!(
+        mht_k, rtoe,
+        "at frame 153 itself the toe should still look like the ankle"
+    );
+    assert_eq!(
+        mht_next, rtoe,
+        "the best path at frame 154 should revise frame 153 to RTOE"
+    );
     assert_eq!(mht_end, rtoe, "the final best path should label frame 153's toe RTOE");
 }

@@ -122,6 +122,9 @@ pub struct Hypothesis {
 
 /// Spreads (m) of the alternating association and solving that finds a lost subject or limb.
 const WIDE: [f64; 5] = [0.25, 0.12, 0.06, 0.03, 0.015];
+/// Largest joint (or root rotation) difference (rad) at which two candidates with the same
+/// association merge.
+const MERGE_RAD: f64 = 0.15;
 /// The same, shorter, for the per-frame re-association of the best path.
 const REACH: [f64; 3] = [0.2, 0.06, 0.02];
 
@@ -143,7 +146,8 @@ enum Spread<'a> {
 
 struct Candidate {
     qpos: Vec<f64>,
-    cov: Option<DMatrix<f64>>,
+    /// Posterior information (inverted into the node's covariance if the candidate survives).
+    info: DMatrix<f64>,
     velocity: Option<Vec<f64>>,
     assoc: Vec<CameraAssociation>,
     log_prob: f64,
@@ -435,7 +439,7 @@ impl Tracker {
                     s.difference(&p.mean, &sol.qpos, &mut d);
                     lp -= p.cost(&d);
                 }
-                let cov = self.posterior(
+                let info = self.posterior(
                     sol.information.as_ref(),
                     if prior.is_none() { Some(&p_pred) } else { None },
                 );
@@ -443,7 +447,7 @@ impl Tracker {
                 s.difference(last, &sol.qpos, &mut v);
                 Candidate {
                     qpos: sol.qpos,
-                    cov,
+                    info,
                     velocity: Some(v),
                     assoc: a.cameras,
                     log_prob: lp,
@@ -464,12 +468,12 @@ impl Tracker {
             s.difference(&p.mean, &q, &mut d);
             let prior_cost = if prior.is_some() { p.cost(&d) } else { 0.0 };
             let lp = node.log_prob + self.log_likelihood(solver, &q, frame, &assoc) - prior_cost;
-            let cov = self.posterior(information.as_ref(), if prior.is_none() { Some(&p_pred) } else { None });
+            let info = self.posterior(information.as_ref(), if prior.is_none() { Some(&p_pred) } else { None });
             let j = cands.len();
             // The correction is not motion: the path keeps its velocity.
             cands.push(Candidate {
                 qpos: q,
-                cov,
+                info,
                 velocity: node.velocity.clone(),
                 assoc,
                 log_prob: lp,
@@ -482,10 +486,10 @@ impl Tracker {
         (cands, times)
     }
 
-    /// Posterior covariance from the solver's information (plus the predicted covariance's
-    /// information when the prior was not part of the solve), capped at 10 m / 10 rad so a dof no
-    /// detection constrains stays finite.
-    fn posterior(&self, information: Option<&DMatrix<f64>>, pred: Option<&DMatrix<f64>>) -> Option<DMatrix<f64>> {
+    /// Posterior information from the solver's (plus the predicted covariance's information
+    /// when the prior was not part of the solve), with a floor of 0.01 (10 m / 10 rad) so a
+    /// dof no detection constrains stays finite. Only survivors invert it ([`Tracker::select`]).
+    fn posterior(&self, information: Option<&DMatrix<f64>>, pred: Option<&DMatrix<f64>>) -> DMatrix<f64> {
         let nv = self.subject.nv;
         let mut h = information.cloned().unwrap_or_else(|| DMatrix::zeros(nv, nv));
         if let Some(p) = pred.and_then(|p| p.clone().try_inverse()) {
@@ -494,7 +498,7 @@ impl Tracker {
         for d in 0..nv {
             h[(d, d)] += 0.01;
         }
-        h.cholesky().map(|c| c.inverse())
+        h
     }
 
     /// Alternates association (with a shrinking isotropic spread, so the first rounds reach
@@ -549,10 +553,10 @@ impl Tracker {
         let prior = Prior::diagonal(seed.clone(), std);
         let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &WIDE, Spread::Isotropic);
         let ll = self.log_likelihood(solver, &q, frame, &assoc);
-        let cov = self.posterior(information.as_ref(), None);
+        let info = self.posterior(information.as_ref(), None);
         Candidate {
             qpos: q,
-            cov,
+            info,
             velocity: None,
             assoc,
             log_prob: base + ll,
@@ -717,19 +721,31 @@ impl Tracker {
     fn select(&self, mut cands: Vec<Candidate>) -> Vec<Node> {
         cands.retain(|c| c.log_prob.is_finite());
         cands.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob).then(a.rank.cmp(&b.rank)));
-        // Association → index in `out`.
-        let mut seen: HashMap<Vec<CameraAssociation>, usize> = HashMap::new();
+        // Association → indices in `out` of the nodes with it.
+        let mut seen: HashMap<Vec<CameraAssociation>, Vec<usize>> = HashMap::new();
         let mut out: Vec<Node> = Vec::new();
         let keep = self.cfg.states.max(1);
+        let s = &self.subject;
+        let mut dq = vec![0.0; s.nv];
         for c in cands {
-            if let Some(&i) = seen.get(&c.assoc) {
+            // Equal associations are one hypothesis only if their poses agree too: with a limb
+            // that no camera sees, two pasts can explain a frame alike and still hold the limb
+            // in different places, and merging them would throw the right place away.
+            let same = seen.get(&c.assoc).and_then(|nodes| {
+                nodes.iter().copied().find(|&i| {
+                    let q = out[i].qpos.as_deref().expect("kept nodes have a pose");
+                    s.difference(q, &c.qpos, &mut dq);
+                    dq[3..].iter().all(|v| v.abs() < MERGE_RAD)
+                })
+            });
+            if let Some(i) = same {
                 out[i].merged.push((c.parent, c.log_prob));
             } else if out.len() < keep {
-                seen.insert(c.assoc.clone(), out.len());
+                seen.entry(c.assoc.clone()).or_default().push(out.len());
                 out.push(Node {
                     parent: c.parent,
                     qpos: Some(c.qpos),
-                    cov: c.cov,
+                    cov: c.info.cholesky().map(|l| l.inverse()),
                     assoc: c.assoc,
                     log_prob: c.log_prob,
                     velocity: c.velocity,

@@ -202,7 +202,7 @@ impl Tracker {
                     s.difference(last, &q, &mut v);
                     limb.dofs.iter().for_each(|&k| v[k] = 0.0);
                     Candidate {
-                        cov: self.posterior(information.as_ref(), None),
+                        info: self.posterior(information.as_ref(), None),
                         velocity: Some(v),
                         assoc,
                         log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
