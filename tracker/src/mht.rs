@@ -57,7 +57,7 @@ pub struct TrackerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         TrackerConfig {
-            states: 4,
+            states: 8,
             hypotheses: 4,
             detect_prob: 0.95,
             false_alarms: 1.0,
