@@ -1,10 +1,11 @@
 //! The multiple hypothesis tracker (paper §3): per frame, every retained state hypothesis i
 //! predicts, proposes its J best associations, solves the pose for each, and scores the path
-//! (eq. 13) at the solved state; the I best paths with distinct associations survive, equal
-//! associations merging into the more likely. Back-pointers keep every surviving path, so the
-//! answer at the end is the best path — which may revise earlier frames — and a fixed-lag mode
-//! commits frame k − L as frame k arrives. I = J = 1 is the single-hypothesis tracker the
-//! paper improves on.
+//! (eq. 13) at the solved state; the I best distinct paths survive, a candidate with the same
+//! association and the same pose as a better one merging into it. Back-pointers keep every
+//! surviving path, so the answer at the end is the best path — which may revise earlier frames,
+//! and is relabelled frame by frame between its neighbours (`smooth`) — and a fixed-lag mode
+//! commits frame k − L as frame k arrives. Limbs the best candidate leaves suspect are
+//! re-acquired (`reacquire`). I = J = 1 is the single-hypothesis tracker the paper improves on.
 use crate::association::{best_associations, log_gaussian, AssociationConfig, CameraAssociation, CameraPrediction};
 use crate::camera::Camera;
 use crate::limbs::{limbs, Limb};
