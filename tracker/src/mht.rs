@@ -21,6 +21,8 @@ use std::time::Instant;
 
 mod reacquire;
 mod smooth;
+#[cfg(test)]
+mod testutil;
 
 /// Everything that shapes the tracker.
 #[derive(Clone, Debug)]

@@ -216,3 +216,43 @@ impl Tracker {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::mht::testutil::{standing, tracked};
+
+    /// Recovery of a limb whose estimate went wrong (here, the wide-gate re-association of the
+    /// best parent and the limb re-acquisition both propose the way back).
+    #[test]
+    fn a_folded_forearm_is_found_again() {
+        let (_, frame) = standing();
+        let mut t = tracked(&frame, 5);
+        let s = &t.subject;
+        let names = s.marker_names.clone();
+        let wrist = names.iter().position(|m| m == "LWRA").unwrap();
+        let elbow = s.joint("l_elbow").unwrap().qpos;
+        let right = t.hypotheses(4)[0].labels.clone();
+        // Every hypothesis now believes the left forearm folded back and still.
+        for n in t.history.last_mut().unwrap() {
+            if let Some(q) = n.qpos.as_mut() {
+                q[elbow] = 150f64.to_radians();
+            }
+            n.velocity = None;
+        }
+        t.push(&frame);
+        let lost = t.hypotheses(5)[0].labels.clone();
+        assert!(
+            (0..2).any(|c| lost[c] != right[c]),
+            "premise: folding the forearm should cost the wrist its label"
+        );
+        for _ in 0..4 {
+            t.push(&frame);
+        }
+        let found = &t.hypotheses(9)[0].labels;
+        assert_eq!(
+            found, &right,
+            "the wrist ({}) should have its detections back",
+            names[wrist]
+        );
+    }
+}

@@ -111,42 +111,11 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Camera;
-    use crate::rig::Rig;
-    use crate::subject::Subject;
-    use crate::TrackerConfig;
-    use nalgebra::Point3;
-
-    /// A subject standing still in front of two cameras, every marker seen: the tracker's path
-    /// after five frames.
-    fn tracked() -> Tracker {
-        let s = Subject::humanoid("paper15").unwrap();
-        let q = s.a_pose(0.0, 0.0, 0.3);
-        let mut data = s.data();
-        let x = crate::solver::markers_at(&s, &mut data, &q);
-        let target = Point3::new(0.0, 0.0, 1.0);
-        let fov = 60f64.to_radians();
-        let rig = Rig {
-            cameras: vec![
-                Camera::look_at("a", Point3::new(4.5, 0.0, 2.0), target, 640, 480, fov),
-                Camera::look_at("b", Point3::new(0.0, 4.5, 2.0), target, 640, 480, fov),
-            ],
-        };
-        let frame: Vec<Vec<Point2<f64>>> = rig
-            .cameras
-            .iter()
-            .map(|c| x.iter().filter_map(|p| c.project(p)).collect())
-            .collect();
-        let mut t = Tracker::new(s, rig, TrackerConfig::default(), 25.0);
-        for _ in 0..5 {
-            t.push(&frame);
-        }
-        t
-    }
+    use crate::mht::testutil::{standing, tracked};
 
     #[test]
     fn a_swapped_label_between_right_neighbours_is_put_back_and_a_right_frame_left_alone() {
-        let t = tracked();
+        let t = tracked(&standing().1, 5);
         let idx = t.path_indices();
         let node = |k: usize| t.history[k][idx[k]].clone();
         let (before, after) = (node(1).qpos.unwrap(), node(3).qpos.unwrap());
