@@ -155,3 +155,40 @@ fn tracker_survives_bad_detections_and_score_rejects_mismatched_results() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// The tracker's output is bit-identical whatever the thread count (hypotheses, limb
+/// re-acquisition and the final relabelling all run in parallel).
+#[test]
+fn tracking_is_bit_identical_on_one_thread_and_on_four() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    let seq_s = seq.to_str().unwrap();
+    ok(&trellis(&[
+        "simulate",
+        "--scene",
+        &scene(),
+        "--out",
+        seq_s,
+        "--duration",
+        "4",
+        "--seed",
+        "3",
+    ]));
+    let run = |threads: &str| {
+        let res = tmp.path().join(format!("res{threads}"));
+        let o = Command::new(env!("CARGO_BIN_EXE_trellis"))
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["track", seq_s, "--out", res.to_str().unwrap()])
+            .output()
+            .unwrap();
+        ok(&o);
+        ["labels.csv", "labels_online.csv", "pose.csv"].map(|f| std::fs::read(res.join(f)).unwrap())
+    };
+    let (one, four) = (run("1"), run("4"));
+    for (f, (a, b)) in ["labels.csv", "labels_online.csv", "pose.csv"]
+        .iter()
+        .zip(one.iter().zip(&four))
+    {
+        assert!(a == b, "{f} differs between 1 and 4 threads");
+    }
+}
