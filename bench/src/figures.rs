@@ -594,6 +594,30 @@ impl CameraViews {
     }
 }
 
+/// Fills `root` white, centres `title` in a band `band` px high at the top, and returns the
+/// area below it.
+fn titled<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    band: u32,
+    size: u32,
+) -> std::result::Result<DrawingArea<DB, Shift>, Box<dyn std::error::Error + Send + Sync>>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let (top, rest) = root.split_vertically(band);
+    top.draw(&Text::new(
+        title.to_string(),
+        (top.dim_in_pixel().0 as i32 / 2, band as i32 / 2),
+        ("sans-serif", size)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Center)),
+    ))?;
+    Ok(rest)
+}
+
 impl Figure for CameraViews {
     fn size(&self) -> (u32, u32) {
         CAMERA_VIEWS_SIZE
@@ -602,16 +626,7 @@ impl Figure for CameraViews {
     where
         DB::ErrorType: 'static,
     {
-        root.fill(&WHITE)?;
-        let (top, rest) = root.split_vertically(56);
-        top.draw(&Text::new(
-            self.title.clone(),
-            (top.dim_in_pixel().0 as i32 / 2, 28),
-            ("sans-serif", 24)
-                .into_font()
-                .color(&BLACK)
-                .pos(Pos::new(HPos::Center, VPos::Center)),
-        ))?;
+        let rest = titled(root, &self.title, 56, 24)?;
         let (body, foot) = rest.split_vertically(rest.dim_in_pixel().1 - 84);
         let cols = body.split_evenly((1, self.panels.len().max(1)));
         for ((area, p), (labels, caption)) in cols
@@ -788,16 +803,7 @@ impl Figure for TopHypotheses {
     where
         DB::ErrorType: 'static,
     {
-        root.fill(&WHITE)?;
-        let (top, rest) = root.split_vertically(50);
-        top.draw(&Text::new(
-            self.title.clone(),
-            (top.dim_in_pixel().0 as i32 / 2, 26),
-            ("sans-serif", 23)
-                .into_font()
-                .color(&BLACK)
-                .pos(Pos::new(HPos::Center, VPos::Center)),
-        ))?;
+        let rest = titled(root, &self.title, 50, 23)?;
         let (heads, rest) = rest.split_vertically(52);
         let (body, foot) = rest.split_vertically(rest.dim_in_pixel().1 - 66);
         for (area, col) in heads.split_evenly((1, TOP)).iter().zip(&self.columns) {
