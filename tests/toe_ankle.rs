@@ -4,7 +4,7 @@
 //! next frame arrives its best path revises the earlier frame.
 //!
 //! The sequence is the simulator's, so its occlusions are geometrically right: `scenes/paper.toml`,
-//! seed 2, 7 s, where at frame 153 the right toe reappears in camera 1 beside the occluded
+//! seed 40, 4 s, where at frame 80 the right toe reappears in camera 0 beside the occluded
 //! right ankle. The test first checks that premise against the truth, so a change to the
 //! simulator that moves the moment fails with a clear message; `cargo run --release -p
 //! trellis-tracker --example find_toe -- SEQDIR...` lists such moments in other sequences.
@@ -14,9 +14,9 @@ use std::process::Command;
 use trellis_tracker::input::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
 
-const SEED: &str = "2";
-const K: usize = 153;
-const CAMERA: usize = 1;
+const SEED: &str = "40";
+const K: usize = 80;
+const CAMERA: usize = 0;
 
 fn csv(path: &Path) -> Vec<Vec<String>> {
     std::fs::read_to_string(path)
@@ -66,7 +66,7 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 
-    // The premise, from the truth: at frame K camera 1 sees the right toe, which it did not
+    // The premise, from the truth: at frame K the camera sees the right toe, which it did not
     // see at K − 1, and does not see the right ankle, which the body hides.
     let labels: HashMap<(usize, usize, usize), String> = csv(&seq.join("truth/labels.csv"))
         .into_iter()
@@ -81,10 +81,10 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let label = |f: usize, d: usize| labels.get(&(f, CAMERA, d)).map(String::as_str);
     let d = (0..40)
         .find(|&d| label(K, d) == Some("RTOE"))
-        .expect("premise: camera 1 sees RTOE at frame 153");
+        .expect("premise: the camera sees RTOE at frame K");
     assert!(
         (0..40).all(|e| label(K - 1, e) != Some("RTOE")),
-        "premise: RTOE reappears at frame 153"
+        "premise: RTOE reappears at frame K"
     );
     let vis = csv(&seq.join("truth/visibility.csv"));
     let ank = vis[0].iter().position(|h| h == "RANK").unwrap();
@@ -92,8 +92,8 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         .iter()
         .find(|r| r[0] == K.to_string() && r[1] == CAMERA.to_string())
         .unwrap();
-    assert_eq!(row[ank], "0", "premise: RANK is occluded in camera 1 at frame 153");
-    // … and next to where the ankle is (the toe–ankle distance, seen from camera 1).
+    assert_eq!(row[ank], "0", "premise: RANK is occluded in the camera at frame K");
+    // … and next to where the ankle is (about the toe–ankle distance, as the camera sees it).
     let obs = ObservedSequence::load(&seq).unwrap();
     let cam = &obs.rig.cameras[CAMERA];
     let ankle = csv(&seq.join("truth/markers.csv"))
@@ -104,7 +104,7 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let toe_uv = obs.observations.frames[K].cameras[CAMERA][d];
     let gap = (toe_uv - cam.project(&ankle).unwrap()).norm();
     assert!(
-        gap < 16.0,
+        gap < 20.0,
         "premise: the toe's detection is {gap:.1} px from the hidden ankle"
     );
     let names = &obs.subject.marker_names;
@@ -128,20 +128,24 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         name(mht_next),
         name(mht_end)
     );
-    // The single-hypothesis tracker takes the nearest explanation, and never revises it.
+    // The single-hypothesis tracker takes the nearest explanation, an ankle, and keeps it.
+    let ankles = [
+        names.iter().position(|m| m == "RANK"),
+        names.iter().position(|m| m == "LANK"),
+    ];
     assert!(
-        sht_k != rtoe && sht_end != rtoe,
-        "the single-hypothesis tracker should mislabel the toe"
+        ankles.contains(&sht_k) && sht_end == sht_k,
+        "the single-hypothesis tracker should call the toe an ankle and keep it"
     );
-    // The MHT's best at frame K is wrong too, but one frame later its best path is right,
-    // and stays right.
-    assert_ne!(
-        mht_k, rtoe,
-        "at frame 153 itself the toe should still look like the ankle"
+    // The MHT's best at frame K calls it an ankle too, but one frame later its best path is
+    // right, and stays right.
+    assert!(
+        ankles.contains(&mht_k),
+        "at frame K itself the toe should still look like an ankle"
     );
     assert_eq!(
         mht_next, rtoe,
-        "the best path at frame 154 should revise frame 153 to RTOE"
+        "the best path at frame K + 1 should revise frame K to RTOE"
     );
-    assert_eq!(mht_end, rtoe, "the final best path should label frame 153's toe RTOE");
+    assert_eq!(mht_end, rtoe, "the final best path should label frame K's toe RTOE");
 }

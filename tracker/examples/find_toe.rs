@@ -85,7 +85,8 @@ fn main() {
             (at_k, at_k1, best)
         };
         let (s_k, _, s_best) = run(1, 1);
-        let (m_k, m_k1, m_best) = run(4, 4);
+        let d = TrackerConfig::default();
+        let (m_k, m_k1, m_best) = run(d.states, d.hypotheses);
         for &(side, k, c, d) in &cands {
             let nm = |l: Option<usize>| l.map_or("FA".to_string(), |m| names[m].clone());
             println!(

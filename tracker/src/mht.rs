@@ -448,6 +448,7 @@ impl Tracker {
                 );
                 let mut v = vec![0.0; s.nv];
                 s.difference(last, &sol.qpos, &mut v);
+                self.hold_unseen_limbs(&a.cameras, &mut v);
                 Candidate {
                     qpos: sol.qpos,
                     info,
@@ -487,6 +488,18 @@ impl Tracker {
             times.solving += t.elapsed().as_secs_f64();
         }
         (cands, times)
+    }
+
+    /// Zeroes the velocity of every limb `assoc` gives no detection: with no evidence of its
+    /// motion, extrapolating the last velocity would carry a hidden limb (a leg swinging
+    /// behind the other) ever further from where it reappears; holding it still is the better
+    /// guess.
+    fn hold_unseen_limbs(&self, assoc: &[CameraAssociation], velocity: &mut [f64]) {
+        for limb in &self.limbs {
+            if !limb.markers.iter().any(|&m| assoc.iter().any(|a| a[m].is_some())) {
+                limb.dofs.iter().for_each(|&d| velocity[d] = 0.0);
+            }
+        }
     }
 
     /// Posterior information from the solver's (plus the predicted covariance's information
