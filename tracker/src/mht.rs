@@ -285,6 +285,24 @@ impl Tracker {
         (0..self.subject.nv).map(|d| if d < 3 { lin } else { ang }).collect()
     }
 
+    /// P_pred = P_post + Q: the covariance of the prediction from `node`, with Q the
+    /// constant-velocity model's process noise.
+    fn predicted_covariance(&self, node: &Node) -> DMatrix<f64> {
+        let nv = self.subject.nv;
+        let mut p = node.cov.clone().unwrap_or_else(|| DMatrix::zeros(nv, nv));
+        for (d, q) in self.prediction_std().iter().enumerate() {
+            p[(d, d)] += q * q;
+        }
+        p
+    }
+
+    /// The Gaussian motion prior around `pred` with covariance `p_pred` (the process noise
+    /// alone if `p_pred` is not positive definite).
+    fn motion_prior(&self, pred: &[f64], p_pred: &DMatrix<f64>) -> Prior {
+        Prior::from_covariance(pred.to_vec(), p_pred)
+            .unwrap_or_else(|| Prior::diagonal(pred.to_vec(), &self.prediction_std()))
+    }
+
     /// What each camera is expected to see at `qpos`, with the innovation covariance
     /// S = Σ + (projected prediction uncertainty) given by `spread`.
     fn predict_cameras(&self, solver: &mut PoseSolver, qpos: &[f64], spread: Spread) -> Vec<CameraPrediction> {
@@ -404,12 +422,8 @@ impl Tracker {
         let s = &self.subject;
         let mut pred = vec![0.0; s.nq];
         self.predictor.predict(s, last, node.velocity.as_deref(), &mut pred);
-        // P_pred = P_post + Q, with Q the constant-velocity model's process noise.
         let q_std = self.prediction_std();
-        let mut p_pred = node.cov.clone().unwrap_or_else(|| DMatrix::zeros(s.nv, s.nv));
-        for (d, q) in q_std.iter().enumerate() {
-            p_pred[(d, d)] += q * q;
-        }
+        let p_pred = self.predicted_covariance(node);
         let spread = if self.cfg.prediction_covariance {
             Spread::State(&p_pred)
         } else {
@@ -421,11 +435,7 @@ impl Tracker {
         let t = Instant::now();
         let assocs = best_associations(&preds, frame, &self.areas, &self.assoc_cfg, self.cfg.hypotheses);
         times.association += t.elapsed().as_secs_f64();
-        let prior = if self.cfg.prior {
-            Prior::from_covariance(pred.clone(), &p_pred).or_else(|| Some(Prior::diagonal(pred.clone(), &q_std)))
-        } else {
-            None
-        };
+        let prior = self.cfg.prior.then(|| self.motion_prior(&pred, &p_pred));
         let mut cands: Vec<Candidate> = assocs
             .into_iter()
             .enumerate()

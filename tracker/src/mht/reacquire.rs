@@ -145,16 +145,7 @@ impl Tracker {
             return Vec::new();
         }
         // The parent's motion prior, as `extend` used it.
-        let q_std = self.prediction_std();
-        let mut p_pred = prev[parent]
-            .cov
-            .clone()
-            .unwrap_or_else(|| nalgebra::DMatrix::zeros(s.nv, s.nv));
-        for (d, q) in q_std.iter().enumerate() {
-            p_pred[(d, d)] += q * q;
-        }
-        let motion =
-            Prior::from_covariance(pred.clone(), &p_pred).unwrap_or_else(|| Prior::diagonal(pred.clone(), &q_std));
+        let motion = self.motion_prior(pred, &self.predicted_covariance(&prev[parent]));
         let a_pose = s.a_pose(0.0, 0.0, 0.0);
         jobs.par_iter()
             .enumerate()
