@@ -11,7 +11,7 @@ use crate::camera::Camera;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor};
 use crate::rig::Rig;
-use crate::solver::{Observation, PoseSolver, Prior, SolverConfig};
+use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool};
 use crate::subject::Subject;
 use crate::visibility::VisibilityModel;
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
@@ -199,6 +199,8 @@ pub struct Tracker {
     suspect: Vec<usize>,
     warnings: Vec<String>,
     times: StageTimes,
+    /// Solvers reused across frames and workers.
+    pool: SolverPool,
 }
 
 impl Tracker {
@@ -240,6 +242,7 @@ impl Tracker {
             suspect: Vec::new(),
             warnings: Vec::new(),
             times: StageTimes::default(),
+            pool: SolverPool::default(),
         }
     }
 
@@ -325,9 +328,17 @@ impl Tracker {
                     Matrix3::identity() * (v * v)
                 }
                 Spread::State(cov) => {
-                    let j = DMatrix::from_row_slice(3, nv, &solver.jac[m * 3 * nv..(m + 1) * 3 * nv]);
-                    let c = &j * cov * j.transpose();
-                    Matrix3::from_iterator(c.iter().copied())
+                    // J P Jᵀ over the dofs that move the marker (the other columns of J are 0).
+                    let j = &solver.jac[m * 3 * nv..(m + 1) * 3 * nv];
+                    let dofs = solver.chain(m);
+                    let mut jp = vec![[0.0; 3]; dofs.len()];
+                    for (a, &da) in dofs.iter().enumerate() {
+                        for &db in dofs {
+                            let p = cov[(da, db)];
+                            (0..3).for_each(|r| jp[a][r] += p * j[r * nv + db]);
+                        }
+                    }
+                    Matrix3::from_fn(|r, c| dofs.iter().enumerate().map(|(a, &da)| j[r * nv + da] * jp[a][c]).sum())
                 }
             })
             .collect();
@@ -657,7 +668,7 @@ impl Tracker {
                 .par_iter()
                 .enumerate()
                 .map_init(
-                    || PoseSolver::new(&self.subject),
+                    || self.pool.get(&self.subject),
                     |solver, (i, n)| self.extend(solver, i, n, &frame),
                 )
                 .collect();
@@ -680,7 +691,7 @@ impl Tracker {
                 .iter()
                 .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
             {
-                let mut solver = PoseSolver::new(&self.subject);
+                let mut solver = self.pool.get(&self.subject);
                 let t = Instant::now();
                 let checks = self.check_limbs(&mut solver, &frame, &top.qpos, &top.assoc);
                 let fresh = self.reacquire(&frame, top, &checks, &prev);
@@ -694,7 +705,7 @@ impl Tracker {
                 .iter()
                 .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
             {
-                let mut solver = PoseSolver::new(&self.subject);
+                let mut solver = self.pool.get(&self.subject);
                 let base = top.parent.map_or(0.0, |p| prev[p].log_prob) - 10.0;
                 let fresh = self.refresh(&mut solver, &frame, top, base);
                 cands.extend(fresh);
@@ -705,7 +716,7 @@ impl Tracker {
         // Three limb refreshes in a row did not help: look for the whole subject again.
         let lost = self.poor >= 3 || self.refreshes >= 3;
         if !tracking || lost {
-            let mut solver = PoseSolver::new(&self.subject);
+            let mut solver = self.pool.get(&self.subject);
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
             // A fresh start competes on this frame's evidence, with a small birth cost.
             let base = if tracking { base - 20.0 } else { base };
@@ -822,7 +833,7 @@ impl Tracker {
         };
         let checks = match top {
             Some((a, tq, c)) if a == best.assoc && tq == q => c,
-            _ => self.check_limbs(&mut PoseSolver::new(&self.subject), frame, q, &best.assoc),
+            _ => self.check_limbs(&mut self.pool.get(&self.subject), frame, q, &best.assoc),
         };
         self.suspect.resize(self.limbs.len(), 0);
         for (n, c) in self.suspect.iter_mut().zip(&checks) {
@@ -917,7 +928,7 @@ impl Tracker {
             }
             idx = self.history[k][idx].parent.unwrap_or(0);
         }
-        let mut solver = PoseSolver::new(&self.subject);
+        let mut solver = self.pool.get(&self.subject);
         self.smoothed(&mut solver, f, &|k| near[k + 1 - f])
     }
 
@@ -945,7 +956,7 @@ impl Tracker {
         (0..self.history.len())
             .into_par_iter()
             .map_init(
-                || PoseSolver::new(&self.subject),
+                || self.pool.get(&self.subject),
                 |solver, k| self.smoothed(solver, k, &|f| idx[f]),
             )
             .collect()

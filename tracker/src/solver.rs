@@ -103,6 +103,53 @@ pub struct PoseSolver {
     chain: Vec<Vec<usize>>,
 }
 
+/// Pose solvers kept for reuse: each owns a MuJoCo data block, whose allocation (and the page
+/// faults of its first use) costs more than many solves. A solver carries no state from one
+/// use to the next that could change a result (every use sets the pose first), so which one a
+/// worker gets does not matter and results stay bit-identical for any thread count.
+#[derive(Default)]
+pub struct SolverPool {
+    free: std::sync::Mutex<Vec<PoseSolver>>,
+}
+
+impl SolverPool {
+    /// A solver for `subject`, returned to the pool when dropped.
+    pub fn get<'a>(&'a self, subject: &Subject) -> PooledSolver<'a> {
+        let solver = self.free.lock().ok().and_then(|mut v| v.pop());
+        PooledSolver {
+            pool: self,
+            solver: Some(solver.unwrap_or_else(|| PoseSolver::new(subject))),
+        }
+    }
+}
+
+/// A solver on loan from a [`SolverPool`].
+pub struct PooledSolver<'a> {
+    pool: &'a SolverPool,
+    solver: Option<PoseSolver>,
+}
+
+impl std::ops::Deref for PooledSolver<'_> {
+    type Target = PoseSolver;
+    fn deref(&self) -> &PoseSolver {
+        self.solver.as_ref().expect("held until drop")
+    }
+}
+
+impl std::ops::DerefMut for PooledSolver<'_> {
+    fn deref_mut(&mut self) -> &mut PoseSolver {
+        self.solver.as_mut().expect("held until drop")
+    }
+}
+
+impl Drop for PooledSolver<'_> {
+    fn drop(&mut self) {
+        if let (Some(s), Ok(mut free)) = (self.solver.take(), self.pool.free.lock()) {
+            free.push(s);
+        }
+    }
+}
+
 /// Residual cost and, when asked for, the Gauss–Newton normal equations H = JᵀJ, g = Jᵀe.
 struct Linearisation {
     cost: f64,
@@ -132,6 +179,11 @@ impl PoseSolver {
             tangent: vec![0.0; subject.nv],
             chain,
         }
+    }
+
+    /// The dofs that move `marker` (the nonzero columns of its Jacobian).
+    pub fn chain(&self, marker: usize) -> &[usize] {
+        &self.chain[marker]
     }
 
     /// Cost (and, if `want_normal`, the normal equations) at `qpos`; `None` when a marker
@@ -173,12 +225,12 @@ impl PoseSolver {
                         (dp[(1, 0)] * a + dp[(1, 1)] * b + dp[(1, 2)] * c) * inv,
                     ]);
                 }
-                for (x, &dx) in dofs.iter().enumerate() {
-                    let rx = row[x];
+                let hs = h.as_mut_slice();
+                for (x, (&dx, rx)) in dofs.iter().zip(&row).enumerate() {
                     g[dx] += rx[0] * e[0] + rx[1] * e[1];
-                    for (y, &dy) in dofs.iter().enumerate().take(x + 1) {
-                        let v = rx[0] * row[y][0] + rx[1] * row[y][1];
-                        h[(dx, dy)] += v;
+                    // Column dy of the column-major H, rows dx: the lower triangle.
+                    for (&dy, ry) in dofs[..=x].iter().zip(&row[..=x]) {
+                        hs[dy * nv + dx] += rx[0] * ry[0] + rx[1] * ry[1];
                     }
                 }
             }

@@ -155,12 +155,20 @@ impl Subject {
     }
 
     /// A fresh MuJoCo data block (one per worker thread).
+    /// Its kinematics are computed, so they always match its qpos (see [`Subject::set_pose`]).
     pub fn data(&self) -> Data {
-        MjData::new(self.model.clone())
+        let mut d = MjData::new(self.model.clone());
+        d.kinematics();
+        d
     }
 
-    /// Sets the pose and runs MuJoCo's forward kinematics (positions only).
+    /// Sets the pose and runs MuJoCo's forward kinematics (positions only), unless `data`
+    /// already holds exactly this pose: the solver and the scoring often ask for the pose they
+    /// just evaluated. Only this function writes qpos, so the kinematics match it.
     pub fn set_pose(&self, data: &mut Data, qpos: &[f64]) {
+        if data.qpos() == qpos {
+            return;
+        }
         data.qpos_mut().copy_from_slice(qpos);
         data.kinematics();
     }

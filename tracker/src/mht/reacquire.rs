@@ -150,7 +150,7 @@ impl Tracker {
         jobs.par_iter()
             .enumerate()
             .map_init(
-                || PoseSolver::new(s),
+                || self.pool.get(s),
                 |solver, (i, &(l, target))| {
                     let limb = &self.limbs[l];
                     let mut std: Vec<f64> = (0..s.nv).map(|d| if d < 3 { 0.02 } else { 0.03 }).collect();

@@ -120,7 +120,7 @@ mod tests {
         let node = |k: usize| t.history[k][idx[k]].clone();
         let (before, after) = (node(1).qpos.unwrap(), node(3).qpos.unwrap());
         let right = node(2);
-        let mut solver = PoseSolver::new(&t.subject);
+        let mut solver = t.pool.get(&t.subject);
         assert!(t.relabel(&mut solver, 2, &right, &before, &after).is_none());
         // Swap the wrist's and the elbow's detections in camera 0.
         let names = &t.subject.marker_names;
