@@ -168,6 +168,23 @@ pub struct StageTimes {
     pub solving: f64,
 }
 
+impl StageTimes {
+    fn add(&mut self, t: &StageTimes) {
+        self.association += t.association;
+        self.visibility += t.visibility;
+        self.solving += t.solving;
+    }
+}
+
+/// One hypothesis' proposal for the next frame: prediction, motion prior, J associations.
+struct Proposal {
+    parent: usize,
+    pred: Vec<f64>,
+    p_pred: DMatrix<f64>,
+    prior: Option<Prior>,
+    assocs: Vec<Vec<CameraAssociation>>,
+}
+
 pub struct Tracker {
     subject: Subject,
     rig: Rig,
@@ -416,24 +433,23 @@ impl Tracker {
         obs
     }
 
-    /// Extends hypothesis `parent` by its J best associations; the best parent also tries a
-    /// wide-gate re-association from its prediction, so a limb that drifted out of its gates
-    /// can find its detections again. Also returns the time spent in each stage.
-    fn extend(
+    /// What hypothesis `parent` proposes for the next frame, before any solving: its
+    /// prediction and motion prior, and its J best associations. `None` before the subject
+    /// was found.
+    fn propose(
         &self,
         solver: &mut PoseSolver,
         parent: usize,
         node: &Node,
         frame: &[Vec<Point2<f64>>],
-    ) -> (Vec<Candidate>, StageTimes) {
+    ) -> (Option<Proposal>, StageTimes) {
         let mut times = StageTimes::default();
         let Some(last) = node.qpos.as_deref() else {
-            return (Vec::new(), times);
+            return (None, times);
         };
         let s = &self.subject;
         let mut pred = vec![0.0; s.nq];
         self.predictor.predict(s, last, node.velocity.as_deref(), &mut pred);
-        let q_std = self.prediction_std();
         let p_pred = self.predicted_covariance(node);
         let spread = if self.cfg.prediction_covariance {
             Spread::State(&p_pred)
@@ -447,68 +463,128 @@ impl Tracker {
         let assocs = best_associations(&preds, frame, &self.areas, &self.assoc_cfg, self.cfg.hypotheses);
         times.association += t.elapsed().as_secs_f64();
         let prior = self.cfg.prior.then(|| self.motion_prior(&pred, &p_pred));
-        let mut cands: Vec<Candidate> = assocs
-            .into_iter()
-            .enumerate()
-            .map(|(j, a)| {
-                let obs = Self::observations(frame, &a.cameras);
-                let t = Instant::now();
-                let sol = solver.solve(s, &self.rig.cameras, &obs, prior.as_ref(), &pred, &self.solver_cfg);
-                times.solving += t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                let mut lp = node.log_prob + self.log_likelihood(solver, &sol.qpos, frame, &a.cameras);
-                times.visibility += t.elapsed().as_secs_f64();
-                if let Some(p) = &prior {
-                    let mut d = vec![0.0; s.nv];
-                    s.difference(&p.mean, &sol.qpos, &mut d);
-                    lp -= p.cost(&d);
-                }
-                let info = self.posterior(
-                    sol.information.as_ref(),
-                    if prior.is_none() { Some(&p_pred) } else { None },
-                );
-                let mut v = vec![0.0; s.nv];
-                s.difference(last, &sol.qpos, &mut v);
-                self.hold_unseen_limbs(&a.cameras, &mut v);
-                Candidate {
-                    qpos: sol.qpos,
-                    info,
-                    velocity: Some(v),
-                    assoc: a.cameras,
-                    log_prob: lp,
-                    parent: Some(parent),
-                    predicted: Some(pred.clone()),
-                    rank: (parent, j),
-                }
-            })
-            .collect();
-        // Beyond the first association, the best parent also tries a wide-gate one (J = 1 is
-        // the single-hypothesis tracker: one association per frame, nothing else).
-        if parent == 0 && self.cfg.hypotheses > 1 {
+        let proposal = Proposal {
+            parent,
+            pred,
+            p_pred,
+            prior,
+            assocs: assocs.into_iter().map(|a| a.cameras).collect(),
+        };
+        (Some(proposal), times)
+    }
+
+    /// The candidates of one proposal, one job each: association `j` solved from the
+    /// prediction, or (`None`) the best parent's wide-gate re-association, so a limb that
+    /// drifted out of its gates can find its detections again. Jobs run in parallel.
+    fn solve_job(
+        &self,
+        solver: &mut PoseSolver,
+        p: &Proposal,
+        node: &Node,
+        job: Option<usize>,
+        frame: &[Vec<Point2<f64>>],
+    ) -> (Candidate, StageTimes) {
+        let mut times = StageTimes::default();
+        let s = &self.subject;
+        let last = node.qpos.as_deref().expect("proposals come from posed nodes");
+        let pred = &p.pred;
+        let prior = p.prior.as_ref();
+        let pred_info = if prior.is_none() { Some(&p.p_pred) } else { None };
+        let Some(j) = job else {
             let t = Instant::now();
+            let q_std = self.prediction_std();
             let weak = Prior::diagonal(pred.clone(), &q_std.iter().map(|v| v * 10.0).collect::<Vec<_>>());
-            let p = prior.as_ref().unwrap_or(&weak);
-            let (q, assoc, information) = self.refine(solver, frame, pred.clone(), p, &REACH, Spread::Isotropic);
+            let pr = prior.unwrap_or(&weak);
+            let (q, assoc, information) = self.refine(solver, frame, pred.clone(), pr, &REACH, Spread::Isotropic);
             let mut d = vec![0.0; s.nv];
-            s.difference(&p.mean, &q, &mut d);
-            let prior_cost = if prior.is_some() { p.cost(&d) } else { 0.0 };
+            s.difference(&pr.mean, &q, &mut d);
+            let prior_cost = if prior.is_some() { pr.cost(&d) } else { 0.0 };
             let lp = node.log_prob + self.log_likelihood(solver, &q, frame, &assoc) - prior_cost;
-            let info = self.posterior(information.as_ref(), if prior.is_none() { Some(&p_pred) } else { None });
-            let j = cands.len();
+            let info = self.posterior(information.as_ref(), pred_info);
+            times.solving += t.elapsed().as_secs_f64();
             // The correction is not motion: the path keeps its velocity.
-            cands.push(Candidate {
+            let cand = Candidate {
                 qpos: q,
                 info,
                 velocity: node.velocity.clone(),
                 assoc,
                 log_prob: lp,
-                parent: Some(parent),
+                parent: Some(p.parent),
                 predicted: Some(pred.clone()),
-                rank: (parent, j),
-            });
-            times.solving += t.elapsed().as_secs_f64();
+                rank: (p.parent, p.assocs.len()),
+            };
+            return (cand, times);
+        };
+        let a = &p.assocs[j];
+        let obs = Self::observations(frame, a);
+        let t = Instant::now();
+        let sol = solver.solve(s, &self.rig.cameras, &obs, prior, pred, &self.solver_cfg);
+        times.solving += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut lp = node.log_prob + self.log_likelihood(solver, &sol.qpos, frame, a);
+        times.visibility += t.elapsed().as_secs_f64();
+        if let Some(pr) = prior {
+            let mut d = vec![0.0; s.nv];
+            s.difference(&pr.mean, &sol.qpos, &mut d);
+            lp -= pr.cost(&d);
         }
-        (cands, times)
+        let info = self.posterior(sol.information.as_ref(), pred_info);
+        let mut v = vec![0.0; s.nv];
+        s.difference(last, &sol.qpos, &mut v);
+        self.hold_unseen_limbs(a, &mut v);
+        let cand = Candidate {
+            qpos: sol.qpos,
+            info,
+            velocity: Some(v),
+            assoc: a.clone(),
+            log_prob: lp,
+            parent: Some(p.parent),
+            predicted: Some(pred.clone()),
+            rank: (p.parent, j),
+        };
+        (cand, times)
+    }
+
+    /// Every retained hypothesis extended by its J best associations (and the best one by a
+    /// wide-gate re-association; J = 1 is the single-hypothesis tracker: one association per
+    /// frame, nothing else). Proposals, then every candidate's solve, run in parallel; the
+    /// candidates come back in a fixed order, whatever the thread count.
+    fn extend_all(&mut self, prev: &[Node], frame: &[Vec<Point2<f64>>]) -> Vec<Candidate> {
+        let proposals: Vec<(Option<Proposal>, StageTimes)> = prev
+            .par_iter()
+            .enumerate()
+            .map_init(
+                || self.pool.get(&self.subject),
+                |solver, (i, n)| self.propose(solver, i, n, frame),
+            )
+            .collect();
+        let mut jobs: Vec<(&Proposal, Option<usize>)> = Vec::new();
+        let mut times = StageTimes::default();
+        for (p, t) in &proposals {
+            times.add(t);
+            if let Some(p) = p {
+                jobs.extend((0..p.assocs.len()).map(|j| (p, Some(j))));
+                if p.parent == 0 && self.cfg.hypotheses > 1 {
+                    jobs.push((p, None));
+                }
+            }
+        }
+        let solved: Vec<(Candidate, StageTimes)> = jobs
+            .par_iter()
+            .map_init(
+                || self.pool.get(&self.subject),
+                |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame),
+            )
+            .collect();
+        let cands = solved
+            .into_iter()
+            .map(|(c, t)| {
+                times.add(&t);
+                c
+            })
+            .collect();
+        self.times.add(&times);
+        cands
     }
 
     /// Zeroes the velocity of every limb `assoc` gives no detection: with no evidence of its
@@ -664,20 +740,7 @@ impl Tracker {
         let tracking = prev.iter().any(|n| n.qpos.is_some());
         let mut cands: Vec<Candidate> = Vec::new();
         if tracking {
-            let per: Vec<(Vec<Candidate>, StageTimes)> = prev
-                .par_iter()
-                .enumerate()
-                .map_init(
-                    || self.pool.get(&self.subject),
-                    |solver, (i, n)| self.extend(solver, i, n, &frame),
-                )
-                .collect();
-            for (c, t) in per {
-                cands.extend(c);
-                self.times.association += t.association;
-                self.times.visibility += t.visibility;
-                self.times.solving += t.solving;
-            }
+            cands = self.extend_all(&prev, &frame);
         }
         let best_prev = prev
             .iter()
