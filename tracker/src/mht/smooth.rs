@@ -110,7 +110,6 @@ impl Tracker {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::mht::testutil::{standing, tracked};
 
     #[test]
