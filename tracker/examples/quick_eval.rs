@@ -1,6 +1,7 @@
 //! Developer loop: track sequence folders and print label accuracy against their truth,
 //! using only the tracker crate. `cargo run --release -p trellis-tracker --example
-//! quick_eval -- I J SEQDIR...`
+//! quick_eval -- I J SEQDIR...`. QE_TIMELINE=1 lists the frames with errors, QE_CONFUSION=1
+//! the commonest (truth → tracker) mistakes, QE_FRAME=K the mistakes of frame K.
 use std::collections::HashMap;
 use std::path::PathBuf;
 use trellis_tracker::input::ObservedSequence;
@@ -50,6 +51,8 @@ fn main() {
             .collect();
         let (mut ok, mut n) = (0, 0);
         let mut per_frame = vec![(0usize, 0usize); best.len()];
+        // (truth, tracker) → count, for QE_CONFUSION.
+        let mut confusion: HashMap<(String, String), usize> = HashMap::new();
         for ((f, c, d), t) in &truth {
             let got = best[*f].labels[*c][*d].map_or("FA", |m| names[m].as_str());
             let good = (t == got || (t != "FA" && t.split('+').any(|x| x == got))) as usize;
@@ -58,8 +61,17 @@ fn main() {
             if good == 0 && std::env::var("QE_FRAME").ok().and_then(|v| v.parse::<usize>().ok()) == Some(*f) {
                 println!("frame {f} camera {c} detection {d}: truth {t}, tracker {got}");
             }
+            if good == 0 {
+                *confusion.entry((t.clone(), got.to_string())).or_default() += 1;
+            }
             per_frame[*f].0 += good;
             per_frame[*f].1 += 1;
+        }
+        if std::env::var("QE_CONFUSION").is_ok() {
+            let mut c: Vec<_> = confusion.into_iter().collect();
+            c.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+            let top: Vec<String> = c.iter().take(6).map(|((t, g), n)| format!("{t}→{g} {n}")).collect();
+            println!("  errors: {}", top.join(", "));
         }
         if std::env::var("QE_TIMELINE").is_ok() {
             let line: Vec<String> = per_frame
