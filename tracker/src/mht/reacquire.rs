@@ -144,7 +144,7 @@ impl Tracker {
         if jobs.is_empty() {
             return Vec::new();
         }
-        // The parent's motion prior, as `extend` used it.
+        // The parent's motion prior, as `propose` built it.
         let motion = self.motion_prior(pred, &self.predicted_covariance(&prev[parent]));
         let a_pose = s.a_pose(0.0, 0.0, 0.0);
         jobs.par_iter()
