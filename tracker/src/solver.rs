@@ -474,6 +474,62 @@ mod tests {
         assert!(converged >= trials - 1, "{converged}/{trials} converged");
     }
 
+    /// A pooled solver, whatever it solved before, gives bit for bit what a fresh one gives:
+    /// what makes results independent of which worker got which solver.
+    #[test]
+    fn a_reused_solver_solves_like_a_fresh_one() {
+        let s = Subject::humanoid("paper15").unwrap();
+        let rig = Rig::ring(2, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
+        let mut r = rng(3);
+        let mut problem = |solver: &mut PoseSolver| {
+            let truth = random_pose(&s, &mut r);
+            let ms = markers_at(&s, &mut solver.data, &truth);
+            let obs: Vec<Observation> = (0..2)
+                .flat_map(|c| ms.iter().enumerate().map(move |(m, p)| (c, m, *p)))
+                .filter_map(|(c, m, p)| {
+                    rig.cameras[c].project(&p).map(|z| Observation {
+                        marker: m,
+                        camera: c,
+                        z,
+                    })
+                })
+                .collect();
+            let start = random_pose(&s, &mut r);
+            (obs, start)
+        };
+        let pool = SolverPool::default();
+        let (first, second) = {
+            let mut fresh = PoseSolver::new(&s);
+            (problem(&mut fresh), problem(&mut fresh))
+        };
+        let cfg = SolverConfig::default();
+        let expected = PoseSolver::new(&s).solve(&s, &rig.cameras, &second.0, None, &second.1, &cfg);
+        {
+            let mut used = pool.get(&s);
+            used.solve(&s, &rig.cameras, &first.0, None, &first.1, &cfg);
+        }
+        let mut reused = pool.get(&s);
+        let got = reused.solve(&s, &rig.cameras, &second.0, None, &second.1, &cfg);
+        assert!(got.iterations > 1, "premise: the solve should take several steps");
+        assert_eq!(got.qpos, expected.qpos);
+        assert_eq!(got.cost.to_bits(), expected.cost.to_bits());
+        // Setting the pose the data block already holds leaves it as a fresh computation would.
+        s.set_pose(&mut reused.data, &first.1);
+        let a = s.markers(&reused.data);
+        s.set_pose(&mut reused.data, &first.1);
+        let mut fresh = s.data();
+        s.set_pose(&mut fresh, &first.1);
+        assert_eq!(a, s.markers(&reused.data));
+        assert_eq!(a, s.markers(&fresh));
+        // A pose that differs in one joint only is computed afresh.
+        let mut bent = first.1.clone();
+        bent[s.joints[3].qpos] += 0.3;
+        s.set_pose(&mut reused.data, &bent);
+        s.set_pose(&mut fresh, &bent);
+        assert_eq!(s.markers(&reused.data), s.markers(&fresh));
+        assert_ne!(s.markers(&reused.data), a);
+    }
+
     #[test]
     fn prior_holds_unobserved_joints() {
         let s = Subject::humanoid("paper15").unwrap();
