@@ -32,7 +32,13 @@ impl Prior {
     /// Independent dofs with the given std each (`f64::INFINITY` leaves a dof free).
     pub fn diagonal(mean: Vec<f64>, std: &[f64]) -> Prior {
         let w = DVector::from_iterator(std.len(), std.iter().map(|s| 1.0 / s));
-        Prior::new(mean, DMatrix::from_diagonal(&w))
+        // WᵀW directly: the dense product costs n³ for n nonzero entries.
+        let info = DMatrix::from_diagonal(&w.map(|v| v * v));
+        Prior {
+            mean,
+            sqrt_info: DMatrix::from_diagonal(&w),
+            info,
+        }
     }
 
     /// From a covariance matrix: W = L⁻¹ where P = L Lᵀ. `None` if P is not positive definite.
@@ -472,6 +478,14 @@ mod tests {
         }
         // Noise-free, 4 views, 15 markers: the marker positions are recovered exactly.
         assert!(converged >= trials - 1, "{converged}/{trials} converged");
+    }
+
+    #[test]
+    fn a_diagonal_prior_has_the_information_of_its_square_root() {
+        let p = Prior::diagonal(vec![0.0; 4], &[0.5, 2.0, f64::INFINITY, 0.1]);
+        assert_eq!(p.information(), &p.sqrt_info.tr_mul(&p.sqrt_info));
+        assert_eq!(p.information()[(0, 0)], 4.0);
+        assert_eq!(p.information()[(2, 2)], 0.0);
     }
 
     /// A pooled solver, whatever it solved before, gives bit for bit what a fresh one gives:
