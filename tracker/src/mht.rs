@@ -489,7 +489,8 @@ impl Tracker {
         let last = node.qpos.as_deref().expect("proposals come from posed nodes");
         let pred = &p.pred;
         let prior = p.prior.as_ref();
-        let pred_info = if prior.is_none() { Some(&p.p_pred) } else { None };
+        // The predicted covariance joins the posterior only when the prior was not in the solve.
+        let pred_cov = if prior.is_none() { Some(&p.p_pred) } else { None };
         let Some(j) = job else {
             let t = Instant::now();
             let q_std = self.prediction_std();
@@ -500,7 +501,7 @@ impl Tracker {
             s.difference(&pr.mean, &q, &mut d);
             let prior_cost = if prior.is_some() { pr.cost(&d) } else { 0.0 };
             let lp = node.log_prob + self.log_likelihood(solver, &q, frame, &assoc) - prior_cost;
-            let info = self.posterior(information.as_ref(), pred_info);
+            let info = self.posterior(information.as_ref(), pred_cov);
             times.solving += t.elapsed().as_secs_f64();
             // The correction is not motion: the path keeps its velocity.
             let cand = Candidate {
@@ -528,7 +529,7 @@ impl Tracker {
             s.difference(&pr.mean, &sol.qpos, &mut d);
             lp -= pr.cost(&d);
         }
-        let info = self.posterior(sol.information.as_ref(), pred_info);
+        let info = self.posterior(sol.information.as_ref(), pred_cov);
         let mut v = vec![0.0; s.nv];
         s.difference(last, &sol.qpos, &mut v);
         self.hold_unseen_limbs(a, &mut v);
