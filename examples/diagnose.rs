@@ -43,6 +43,13 @@ fn main() {
     s.set_pose(&mut d, &res_q);
     let rm = s.markers(&d);
     let model = VisibilityModel::default();
+    for m in 0..s.n_markers() {
+        let (t, r) = (tm[m], rm[m]);
+        println!(
+            "  {:5} truth ({:6.3},{:6.3},{:6.3}) solved ({:6.3},{:6.3},{:6.3})",
+            s.marker_names[m], t.x, t.y, t.z, r.x, r.y, r.z
+        );
+    }
     for (c, cam) in obs.rig.cameras.iter().enumerate() {
         println!("camera {c}");
         let dets = &obs.observations.frames[frame].cameras[c];
