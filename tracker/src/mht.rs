@@ -683,14 +683,9 @@ impl Tracker {
     /// Start-up and recovery without truth: the subject is assumed near the standard A-pose,
     /// anywhere, facing any way. Its centre is triangulated from the per-camera medians of the
     /// detections; every heading in 30° steps is refined by alternating association and pose
-    /// solving with a shrinking prediction spread; the distinct best become hypotheses.
-    fn initialise(
-        &self,
-        solver: &mut PoseSolver,
-        frame: &[Vec<Point2<f64>>],
-        base: f64,
-        parent: Option<usize>,
-    ) -> Vec<Candidate> {
+    /// solving with a shrinking prediction spread, in parallel (collected in heading order, so
+    /// the result does not depend on the thread count); the distinct best become hypotheses.
+    fn initialise(&self, frame: &[Vec<Point2<f64>>], base: f64, parent: Option<usize>) -> Vec<Candidate> {
         let s = &self.subject;
         let Some(centre) = crate::init::locate(s, &self.rig, frame) else {
             return Vec::new();
@@ -698,11 +693,15 @@ impl Tracker {
         let mut std = vec![0.3; s.nv];
         std[..6].iter_mut().for_each(|v| *v = f64::INFINITY);
         (0..12)
-            .map(|h| {
-                let heading = h as f64 * std::f64::consts::TAU / 12.0;
-                let seed = s.a_pose(centre.x, centre.y, heading);
-                self.start_from(solver, frame, seed, &std, base, parent, (usize::MAX, h))
-            })
+            .into_par_iter()
+            .map_init(
+                || self.pool.get(s),
+                |solver, h| {
+                    let heading = h as f64 * std::f64::consts::TAU / 12.0;
+                    let seed = s.a_pose(centre.x, centre.y, heading);
+                    self.start_from(solver, frame, seed, &std, base, parent, (usize::MAX, h))
+                },
+            )
             .collect()
     }
 
@@ -710,13 +709,7 @@ impl Tracker {
     /// false alarms account for, the best candidate is re-seeded twice — as it is, and with
     /// its joints back in the A-pose — and refined with wide association gates, so limbs that
     /// drifted out of their gates can find their detections again.
-    fn refresh(
-        &self,
-        solver: &mut PoseSolver,
-        frame: &[Vec<Point2<f64>>],
-        best: &Candidate,
-        base: f64,
-    ) -> Vec<Candidate> {
+    fn refresh(&self, frame: &[Vec<Point2<f64>>], best: &Candidate, base: f64) -> Vec<Candidate> {
         let s = &self.subject;
         let mut std = vec![0.5; s.nv];
         std[..3].iter_mut().for_each(|v| *v = 0.1);
@@ -726,9 +719,12 @@ impl Tracker {
         let mut a_pose = s.a_pose(x, y, heading);
         a_pose[..7].copy_from_slice(&best.qpos[..7]);
         [best.qpos.clone(), a_pose]
-            .into_iter()
+            .into_par_iter()
             .enumerate()
-            .map(|(i, seed)| self.start_from(solver, frame, seed, &std, base, best.parent, (usize::MAX - 1, i)))
+            .map_init(
+                || self.pool.get(s),
+                |solver, (i, seed)| self.start_from(solver, frame, seed, &std, base, best.parent, (usize::MAX - 1, i)),
+            )
             .collect()
     }
 
@@ -769,9 +765,8 @@ impl Tracker {
                 .iter()
                 .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
             {
-                let mut solver = self.pool.get(&self.subject);
                 let base = top.parent.map_or(0.0, |p| prev[p].log_prob) - 10.0;
-                let fresh = self.refresh(&mut solver, &frame, top, base);
+                let fresh = self.refresh(&frame, top, base);
                 cands.extend(fresh);
             }
             self.partial = 0;
@@ -780,11 +775,10 @@ impl Tracker {
         // Three limb refreshes in a row did not help: look for the whole subject again.
         let lost = self.poor >= 3 || self.refreshes >= 3;
         if !tracking || lost {
-            let mut solver = self.pool.get(&self.subject);
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
             // A fresh start competes on this frame's evidence, with a small birth cost.
             let base = if tracking { base - 20.0 } else { base };
-            cands.extend(self.initialise(&mut solver, &frame, base, parent));
+            cands.extend(self.initialise(&frame, base, parent));
             self.poor = 0;
             self.refreshes = 0;
         }
