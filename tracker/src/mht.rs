@@ -648,6 +648,9 @@ impl Tracker {
             q = sol.qpos;
             information = sol.information;
         }
+        // Too few detections to solve even once: the pose stays the seed, known as well as the
+        // prior says (not as badly as the information floor alone would say).
+        let information = information.or_else(|| Some(prior.information().clone()));
         (q, assoc, information)
     }
 
