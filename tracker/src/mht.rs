@@ -125,11 +125,28 @@ pub struct Hypothesis {
 
 /// Spreads (m) of the alternating association and solving that finds a lost subject or limb.
 const WIDE: [f64; 5] = [0.25, 0.12, 0.06, 0.03, 0.015];
+/// How far behind the leader (nats) the best hypothesis facing the other way may be and still
+/// keep its slot.
+const MODE_MARGIN: f64 = 100.0;
 /// Largest joint (or root rotation) difference (rad) at which two candidates with the same
 /// association merge.
 const MERGE_RAD: f64 = 0.15;
 /// The same, shorter, for the per-frame re-association of the best path.
 const REACH: [f64; 3] = [0.2, 0.06, 0.02];
+
+/// Which marker a reading facing backwards calls each marker: the one-to-one matching of the
+/// A-pose's markers to their places with the body turned half round about the vertical that
+/// moves them least (in squared distance), e.g. LSHO → RSHO and LTOE → RANK (and LANK → RTOE).
+fn twins(subject: &Subject) -> Vec<usize> {
+    let mut d = subject.data();
+    subject.set_pose(&mut d, &subject.a_pose(0.0, 0.0, 0.0));
+    let m = subject.markers(&d);
+    let n = m.len();
+    let costs = crate::assign::CostMatrix::from_fn(n, n, |i, j| {
+        (m[j] - nalgebra::Point3::new(-m[i].x, -m[i].y, m[i].z)).norm_squared()
+    });
+    crate::assign::solve(&costs).map_or_else(|| (0..n).collect(), |s| s.assignment.row_to_col)
+}
 
 /// The prediction uncertainty added to Σ in the association.
 #[derive(Clone, Copy)]
@@ -218,6 +235,8 @@ pub struct Tracker {
     times: StageTimes,
     /// Solvers reused across frames and workers.
     pool: SolverPool,
+    /// Per marker, the marker at its place when the subject is turned round (LTOE → RANK).
+    twin: Vec<usize>,
 }
 
 impl Tracker {
@@ -238,6 +257,7 @@ impl Tracker {
         };
         let areas = rig.cameras.iter().map(Camera::area).collect();
         let limbs = limbs(&subject);
+        let twin = twins(&subject);
         Tracker {
             subject,
             rig,
@@ -260,6 +280,7 @@ impl Tracker {
             warnings: Vec::new(),
             times: StageTimes::default(),
             pool: SolverPool::default(),
+            twin,
         }
     }
 
@@ -688,24 +709,66 @@ impl Tracker {
     /// detections; every heading in 30° steps is refined by alternating association and pose
     /// solving with a shrinking prediction spread, in parallel (collected in heading order, so
     /// the result does not depend on the thread count); the distinct best become hypotheses.
-    fn initialise(&self, frame: &[Vec<Point2<f64>>], base: f64, parent: Option<usize>) -> Vec<Candidate> {
+    /// After a loss the joints of the `recent` pose (the best path's last) seed a second set of
+    /// headings: a subject back in view a second later is nearer that pose than the A-pose.
+    fn initialise(
+        &self,
+        frame: &[Vec<Point2<f64>>],
+        base: f64,
+        parent: Option<usize>,
+        recent: Option<&[f64]>,
+    ) -> Vec<Candidate> {
         let s = &self.subject;
         let Some(centre) = crate::init::locate(s, &self.rig, frame) else {
             return Vec::new();
         };
         let mut std = vec![0.3; s.nv];
         std[..6].iter_mut().for_each(|v| *v = f64::INFINITY);
-        (0..12)
+        let kinds = if recent.is_some() { 2 } else { 1 };
+        let mut fresh: Vec<Candidate> = (0..12 * kinds)
             .into_par_iter()
             .map_init(
                 || self.pool.get(s),
-                |solver, h| {
-                    let heading = h as f64 * std::f64::consts::TAU / 12.0;
-                    let seed = s.a_pose(centre.x, centre.y, heading);
-                    self.start_from(solver, frame, seed, &std, base, parent, (usize::MAX, h))
+                |solver, i| {
+                    let heading = (i % 12) as f64 * std::f64::consts::TAU / 12.0;
+                    let mut seed = s.a_pose(centre.x, centre.y, heading);
+                    if let (Some(r), true) = (recent, i >= 12) {
+                        seed[7..].copy_from_slice(&r[7..]);
+                    }
+                    self.start_from(solver, frame, seed, &std, base, parent, (usize::MAX, i))
                 },
             )
-            .collect()
+            .collect();
+        // The best start's twin facing the other way: its detections relabelled by `twin` and
+        // solved from the A-pose turned round. A pose far from the A-pose often converges only
+        // to the reading facing backwards (a symmetric marker set fits it nearly as well); the
+        // twin gives the right one its chance, and the motion then tells them apart.
+        if let Some(best) = fresh
+            .iter()
+            .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
+        {
+            let mut obs = Vec::new();
+            for (c, a) in best.assoc.iter().enumerate() {
+                for (m, d) in a.iter().enumerate() {
+                    if let Some(q) = d {
+                        obs.push(Observation {
+                            marker: self.twin[m],
+                            camera: c,
+                            z: frame[c][*q],
+                        });
+                    }
+                }
+            }
+            let heading = 2.0 * best.qpos[6].atan2(best.qpos[3]) + std::f64::consts::PI;
+            let seed = s.a_pose(centre.x, centre.y, heading);
+            let mut solver = self.pool.get(s);
+            let prior = Prior::diagonal(seed.clone(), &std);
+            let turned = solver
+                .solve(s, &self.rig.cameras, &obs, Some(&prior), &seed, &self.solver_cfg)
+                .qpos;
+            fresh.push(self.start_from(&mut solver, frame, turned, &std, base, parent, (usize::MAX, 12 * kinds)));
+        }
+        fresh
     }
 
     /// Recovery of lost limbs: when the best path leaves more detections unexplained than
@@ -781,7 +844,9 @@ impl Tracker {
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
             // A fresh start competes on this frame's evidence, with a small birth cost.
             let base = if tracking { base - 20.0 } else { base };
-            cands.extend(self.initialise(&frame, base, parent));
+            let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
+            let fresh = self.initialise(&frame, base, parent, recent);
+            cands.extend(fresh);
             self.poor = 0;
             self.refreshes = 0;
         }
@@ -822,6 +887,7 @@ impl Tracker {
         // Association → indices in `out` of the nodes with it.
         let mut seen: HashMap<Vec<CameraAssociation>, Vec<usize>> = HashMap::new();
         let mut out: Vec<Node> = Vec::new();
+        let mut other_mode: Option<Candidate> = None;
         let keep = self.cfg.states.max(1);
         let s = &self.subject;
         let mut dq = vec![0.0; s.nv];
@@ -840,16 +906,34 @@ impl Tracker {
                 out[i].merged.push((c.parent, c.log_prob));
             } else if out.len() < keep {
                 seen.entry(c.assoc.clone()).or_default().push(out.len());
-                out.push(Node {
-                    parent: c.parent,
-                    qpos: Some(c.qpos),
-                    cov: c.info.cholesky().map(|l| l.inverse()),
-                    assoc: c.assoc,
-                    log_prob: c.log_prob,
-                    velocity: c.velocity,
-                    predicted: c.predicted,
-                    merged: Vec::new(),
-                });
+                out.push(Self::node(c));
+            } else if other_mode.is_none() && keep > 1 {
+                // The best candidate facing the other way, should the kept ones all face alike.
+                let facing = |q: &[f64]| 2.0 * q[6].atan2(q[3]);
+                let top = out[0].qpos.as_deref().expect("kept nodes have a pose");
+                let turn = (facing(&c.qpos) - facing(top) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                if turn.abs() > std::f64::consts::FRAC_PI_2 && c.log_prob >= out[0].log_prob - MODE_MARGIN {
+                    other_mode = Some(c);
+                }
+            }
+        }
+        // A subject read facing backwards explains a symmetric marker set almost as well as the
+        // right reading, until the motion tells them apart: one slot stays with the best
+        // hypothesis of the other facing, so that reading is not crowded out by the leader's
+        // own variants before the motion decides.
+        if let Some(c) = other_mode {
+            let facing = |q: &[f64]| 2.0 * q[6].atan2(q[3]);
+            let top = facing(out[0].qpos.as_deref().expect("kept nodes have a pose"));
+            let opposed = out.iter().any(|n| {
+                let t = (facing(n.qpos.as_deref().expect("kept nodes have a pose")) - top + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                t.abs() > std::f64::consts::FRAC_PI_2
+            });
+            if !opposed {
+                out.pop();
+                out.push(Self::node(c));
             }
         }
         // Keep scores small: the offset is shared by all paths.
@@ -860,6 +944,19 @@ impl Tracker {
             }
         }
         out
+    }
+
+    fn node(c: Candidate) -> Node {
+        Node {
+            parent: c.parent,
+            qpos: Some(c.qpos),
+            cov: c.info.cholesky().map(|l| l.inverse()),
+            assoc: c.assoc,
+            log_prob: c.log_prob,
+            velocity: c.velocity,
+            predicted: c.predicted,
+            merged: Vec::new(),
+        }
     }
 
     /// Tracks whether the best path still explains the detections; after a few frames that
@@ -1021,5 +1118,34 @@ impl Tracker {
                 |solver, k| self.smoothed(solver, k, &|f| idx[f]),
             )
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::twins;
+    use crate::subject::Subject;
+
+    /// Turned round, the left toe stands where the right ankle was (and so on): the relabelling
+    /// that the start-up's twin uses, derived from the A-pose alone.
+    #[test]
+    fn turning_round_maps_left_to_right_and_toes_to_ankles() {
+        let s = Subject::humanoid("paper15").unwrap();
+        let t = twins(&s);
+        let name = |m: usize| s.marker_names[m].as_str();
+        let id = |n: &str| s.marker_names.iter().position(|m| m == n).unwrap();
+        for (a, b) in [
+            ("HEAD", "HEAD"),
+            ("LSHO", "RSHO"),
+            ("LELB", "RELB"),
+            ("LWRA", "RWRA"),
+            ("LHIP", "RHIP"),
+            ("LKNE", "RKNE"),
+            ("LTOE", "RANK"),
+            ("LANK", "RTOE"),
+        ] {
+            assert_eq!(name(t[id(a)]), b, "{a}");
+            assert_eq!(name(t[id(b)]), a, "{b}");
+        }
     }
 }
