@@ -1,7 +1,8 @@
 //! Developer scan of recovery: `away SEQDIR FROM TO` tracks the sequence with the detections of
 //! frames FROM..TO reduced to the false alarms (the subject out of view) and prints the
 //! accuracy of the final best path from a second after TO.
-use std::collections::HashMap;
+mod common;
+
 use std::path::PathBuf;
 use trellis_tracker::input::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
@@ -10,18 +11,7 @@ fn main() {
     let a: Vec<String> = std::env::args().collect();
     let dir = PathBuf::from(&a[1]);
     let (g0, g1): (usize, usize) = (a[2].parse().unwrap(), a[3].parse().unwrap());
-    let truth: HashMap<(usize, usize, usize), String> = std::fs::read_to_string(dir.join("truth/labels.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<&str> = l.split(',').collect();
-            (
-                (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap()),
-                v[3].to_string(),
-            )
-        })
-        .collect();
+    let truth = common::truth_labels(&dir);
     let seq = ObservedSequence::load(&dir).unwrap();
     let names = seq.subject.marker_names.clone();
     let mut frames: Vec<_> = seq.observations.frames.iter().map(|f| f.cameras.clone()).collect();
@@ -46,7 +36,7 @@ fn main() {
             continue;
         }
         let got = best[*f].labels[*c][*d].map_or("FA", |m| names[m].as_str());
-        ok += (tl == got || (tl != "FA" && tl.split('+').any(|x| x == got))) as usize;
+        ok += common::is_right(tl, got) as usize;
         n += 1;
     }
     println!("acc {:.4}", ok as f64 / n as f64);

@@ -3,6 +3,8 @@
 //! single-hypothesis tracker labelled it, and what the MHT's best hypothesis said at that
 //! frame, its best path one frame later, and its final best path. `cargo run --release -p
 //! trellis-tracker --example find_toe -- SEQDIR...`
+mod common;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 use trellis_tracker::input::ObservedSequence;
@@ -11,18 +13,7 @@ use trellis_tracker::{Tracker, TrackerConfig};
 fn main() {
     for dir in std::env::args().skip(1) {
         let dir = PathBuf::from(dir);
-        let labels: HashMap<(usize, usize, usize), String> = std::fs::read_to_string(dir.join("truth/labels.csv"))
-            .unwrap()
-            .lines()
-            .skip(1)
-            .map(|l| {
-                let v: Vec<&str> = l.split(',').collect();
-                (
-                    (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap()),
-                    v[3].to_string(),
-                )
-            })
-            .collect();
+        let labels = common::truth_labels(&dir);
         let vis: Vec<Vec<String>> = std::fs::read_to_string(dir.join("truth/visibility.csv"))
             .unwrap()
             .lines()

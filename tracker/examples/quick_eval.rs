@@ -2,6 +2,8 @@
 //! using only the tracker crate. `cargo run --release -p trellis-tracker --example
 //! quick_eval -- I J SEQDIR...`. QE_TIMELINE=1 lists the frames with errors, QE_CONFUSION=1
 //! the commonest (truth → tracker) mistakes, QE_FRAME=K the mistakes of frame K.
+mod common;
+
 use std::collections::HashMap;
 use std::path::PathBuf;
 use trellis_tracker::input::ObservedSequence;
@@ -37,25 +39,14 @@ fn main() {
         }
         let ms = 1e3 * t.elapsed().as_secs_f64() / seq.meta.frames as f64;
         let best = tr.best_path();
-        let truth: HashMap<(usize, usize, usize), String> = std::fs::read_to_string(dir.join("truth/labels.csv"))
-            .unwrap()
-            .lines()
-            .skip(1)
-            .map(|l| {
-                let v: Vec<&str> = l.split(',').collect();
-                (
-                    (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap()),
-                    v[3].to_string(),
-                )
-            })
-            .collect();
+        let truth = common::truth_labels(&dir);
         let (mut ok, mut n) = (0, 0);
         let mut per_frame = vec![(0usize, 0usize); best.len()];
         // (truth, tracker) → count, for QE_CONFUSION.
         let mut confusion: HashMap<(String, String), usize> = HashMap::new();
         for ((f, c, d), t) in &truth {
             let got = best[*f].labels[*c][*d].map_or("FA", |m| names[m].as_str());
-            let good = (t == got || (t != "FA" && t.split('+').any(|x| x == got))) as usize;
+            let good = common::is_right(t, got) as usize;
             ok += good;
             n += 1;
             if good == 0 && std::env::var("QE_FRAME").ok().and_then(|v| v.parse::<usize>().ok()) == Some(*f) {

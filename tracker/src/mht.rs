@@ -148,6 +148,18 @@ fn twins(subject: &Subject) -> Vec<usize> {
     crate::assign::solve(&costs).map_or_else(|| (0..n).collect(), |s| s.assignment.row_to_col)
 }
 
+/// Heading of a pose about the vertical (rad), from its root quaternion (w, x, y, z at 3..7).
+fn heading(q: &[f64]) -> f64 {
+    2.0 * q[6].atan2(q[3])
+}
+
+/// Whether two poses face more than 90° apart.
+fn opposed(a: &[f64], b: &[f64]) -> bool {
+    let turn =
+        (heading(a) - heading(b) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    turn.abs() > std::f64::consts::FRAC_PI_2
+}
+
 /// The prediction uncertainty added to Σ in the association.
 #[derive(Clone, Copy)]
 enum Spread<'a> {
@@ -747,20 +759,14 @@ impl Tracker {
             .iter()
             .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
         {
-            let mut obs = Vec::new();
-            for (c, a) in best.assoc.iter().enumerate() {
-                for (m, d) in a.iter().enumerate() {
-                    if let Some(q) = d {
-                        obs.push(Observation {
-                            marker: self.twin[m],
-                            camera: c,
-                            z: frame[c][*q],
-                        });
-                    }
-                }
-            }
-            let heading = 2.0 * best.qpos[6].atan2(best.qpos[3]) + std::f64::consts::PI;
-            let seed = s.a_pose(centre.x, centre.y, heading);
+            let obs: Vec<Observation> = Self::observations(frame, &best.assoc)
+                .into_iter()
+                .map(|o| Observation {
+                    marker: self.twin[o.marker],
+                    ..o
+                })
+                .collect();
+            let seed = s.a_pose(centre.x, centre.y, heading(&best.qpos) + std::f64::consts::PI);
             let mut solver = self.pool.get(s);
             let prior = Prior::diagonal(seed.clone(), &std);
             let turned = solver
@@ -781,8 +787,7 @@ impl Tracker {
         std[..3].iter_mut().for_each(|v| *v = 0.1);
         std[3..6].iter_mut().for_each(|v| *v = 0.2);
         let (x, y) = (best.qpos[0], best.qpos[1]);
-        let heading = 2.0 * best.qpos[6].atan2(best.qpos[3]);
-        let mut a_pose = s.a_pose(x, y, heading);
+        let mut a_pose = s.a_pose(x, y, heading(&best.qpos));
         a_pose[..7].copy_from_slice(&best.qpos[..7]);
         [best.qpos.clone(), a_pose]
             .into_par_iter()
@@ -845,8 +850,7 @@ impl Tracker {
             // A fresh start competes on this frame's evidence, with a small birth cost.
             let base = if tracking { base - 20.0 } else { base };
             let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
-            let fresh = self.initialise(&frame, base, parent, recent);
-            cands.extend(fresh);
+            cands.extend(self.initialise(&frame, base, parent, recent));
             self.poor = 0;
             self.refreshes = 0;
         }
@@ -909,11 +913,8 @@ impl Tracker {
                 out.push(Self::node(c));
             } else if other_mode.is_none() && keep > 1 {
                 // The best candidate facing the other way, should the kept ones all face alike.
-                let facing = |q: &[f64]| 2.0 * q[6].atan2(q[3]);
                 let top = out[0].qpos.as_deref().expect("kept nodes have a pose");
-                let turn = (facing(&c.qpos) - facing(top) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                    - std::f64::consts::PI;
-                if turn.abs() > std::f64::consts::FRAC_PI_2 && c.log_prob >= out[0].log_prob - MODE_MARGIN {
+                if opposed(&c.qpos, top) && c.log_prob >= out[0].log_prob - MODE_MARGIN {
                     other_mode = Some(c);
                 }
             }
@@ -923,15 +924,10 @@ impl Tracker {
         // hypothesis of the other facing, so that reading is not crowded out by the leader's
         // own variants before the motion decides.
         if let Some(c) = other_mode {
-            let facing = |q: &[f64]| 2.0 * q[6].atan2(q[3]);
-            let top = facing(out[0].qpos.as_deref().expect("kept nodes have a pose"));
-            let opposed = out.iter().any(|n| {
-                let t = (facing(n.qpos.as_deref().expect("kept nodes have a pose")) - top + std::f64::consts::PI)
-                    .rem_euclid(std::f64::consts::TAU)
-                    - std::f64::consts::PI;
-                t.abs() > std::f64::consts::FRAC_PI_2
-            });
-            if !opposed {
+            fn pose(n: &Node) -> &[f64] {
+                n.qpos.as_deref().expect("kept nodes have a pose")
+            }
+            if !out.iter().any(|n| opposed(pose(n), pose(&out[0]))) {
                 out.pop();
                 out.push(Self::node(c));
             }
