@@ -193,6 +193,10 @@ pub struct TrackArgs {
     /// The paper's Σ alone in the association: no projected prediction uncertainty.
     #[arg(long)]
     pub paper_covariance: bool,
+    /// The paper's pose update alone: no second solve of the leading candidates with the
+    /// likelihood's visibility terms.
+    #[arg(long)]
+    pub no_visibility_solve: bool,
 }
 
 impl TrackArgs {
@@ -206,6 +210,7 @@ impl TrackArgs {
             detect_prob: self.detect_prob,
             prior: !self.no_prior,
             prediction_covariance: !self.paper_covariance,
+            visibility_solve: !self.no_visibility_solve,
             ..TrackerConfig::default()
         }
     }

@@ -3,6 +3,9 @@
 //! retained hypothesis: its parent and score, the 3D error of the named markers against the
 //! truth and the detection each took per camera, its likelihood at the solved pose (σ = 1 px,
 //! no prediction spread) with the named markers' terms, and the error of its prediction.
+//! HY_DETAIL=1 adds, per camera and named marker, P_D, the residual, the term, and the body
+//! parts its ray to the camera passes within 3 cm of (what hides it).
+use mujoco_rs::prelude::MjtObjBase;
 use std::path::PathBuf;
 use trellis_tracker::input::ObservedSequence;
 use trellis_tracker::visibility::VisibilityModel;
@@ -25,6 +28,7 @@ fn main() {
         .map(|l| l.split(',').skip(1).map(|v| v.parse().unwrap()).collect())
         .collect();
     let frames = seq.observations.frames.clone();
+    let detail = std::env::var("HY_DETAIL").is_ok();
     let rig = seq.rig.clone();
     let mut tr = Tracker::new(seq.subject, seq.rig, TrackerConfig::default(), seq.meta.fps);
     for (k, f) in frames.iter().enumerate().take(to + 1) {
@@ -80,6 +84,28 @@ fn main() {
                         }
                         None => (1.0 - pd).ln(),
                     };
+                    if detail && want.contains(&mk) {
+                        let resid = det.map_or("-".to_string(), |q| {
+                            format!("{:.2} px", (frames[k].cameras[c][q] - u).norm())
+                        });
+                        println!(
+                            "      camera {c} {}: P_D {pd:.3}, residual {resid}, term {t:.2}",
+                            names[mk]
+                        );
+                        // The parts the ray to the camera passes within 3 cm of.
+                        for sh in shapes.iter().filter(|sh| sh.clearance(&m[mk], &cam.centre()) < 0.03) {
+                            let own = if sh.body == s.marker_bodies[mk] {
+                                " (its own)"
+                            } else {
+                                ""
+                            };
+                            println!(
+                                "         body {}{own}: clearance {:.1} mm",
+                                s.model.id_to_name(MjtObjBase::mjOBJ_BODY, sh.body).unwrap_or("?"),
+                                1e3 * sh.clearance(&m[mk], &cam.centre())
+                            );
+                        }
+                    }
                     terms[mk] += t;
                     ll += t;
                 }

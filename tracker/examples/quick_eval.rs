@@ -77,5 +77,10 @@ fn main() {
         total.0 += ok;
         total.1 += n;
     }
-    println!("all: {:.4}", total.0 as f64 / total.1 as f64);
+    println!(
+        "all: {:.4} ({} of {} detections)",
+        total.0 as f64 / total.1 as f64,
+        total.0,
+        total.1
+    );
 }

@@ -11,7 +11,7 @@ use crate::camera::Camera;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor};
 use crate::rig::Rig;
-use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool};
+use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool, VisibilityTerms};
 use crate::subject::Subject;
 use crate::visibility::VisibilityModel;
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
@@ -55,6 +55,9 @@ pub struct TrackerConfig {
     pub lag: usize,
     /// Levenberg–Marquardt iterations per pose solve, at most.
     pub solver_iterations: usize,
+    /// Solve the I best candidates of each frame again with the likelihood's visibility terms
+    /// (paper: reprojection alone), so they are scored at the pose their association describes.
+    pub visibility_solve: bool,
 }
 
 impl Default for TrackerConfig {
@@ -75,6 +78,7 @@ impl Default for TrackerConfig {
             floor_angular: 0.05,
             lag: 10,
             solver_iterations: 30,
+            visibility_solve: true,
         }
     }
 }
@@ -508,7 +512,8 @@ impl Tracker {
 
     /// The candidates of one proposal, one job each: association `j` solved from the
     /// prediction, or (`None`) the best parent's wide-gate re-association, so a limb that
-    /// drifted out of its gates can find its detections again. Jobs run in parallel.
+    /// drifted out of its gates can find its detections again. Jobs run in parallel. With
+    /// `again`, association `j` is solved from that pose with the visibility terms.
     fn solve_job(
         &self,
         solver: &mut PoseSolver,
@@ -516,6 +521,7 @@ impl Tracker {
         node: &Node,
         job: Option<usize>,
         frame: &[Vec<Point2<f64>>],
+        again: Option<&[f64]>,
     ) -> (Candidate, StageTimes) {
         let mut times = StageTimes::default();
         let s = &self.subject;
@@ -552,7 +558,10 @@ impl Tracker {
         let a = &p.assocs[j];
         let obs = Self::observations(frame, a);
         let t = Instant::now();
-        let sol = solver.solve(s, &self.rig.cameras, &obs, prior, pred, &self.solver_cfg);
+        let sol = match again {
+            None => solver.solve(s, &self.rig.cameras, &obs, prior, pred, &self.solver_cfg),
+            Some(start) => solver.solve(s, &self.rig.cameras, &obs, prior, start, &self.visibility_cfg()),
+        };
         times.solving += t.elapsed().as_secs_f64();
         let t = Instant::now();
         let mut lp = node.log_prob + self.log_likelihood(solver, &sol.qpos, frame, a);
@@ -603,13 +612,16 @@ impl Tracker {
                 }
             }
         }
-        let solved: Vec<(Candidate, StageTimes)> = jobs
+        let mut solved: Vec<(Candidate, StageTimes)> = jobs
             .par_iter()
             .map_init(
                 || self.pool.get(&self.subject),
-                |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame),
+                |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame, None),
             )
             .collect();
+        if self.cfg.visibility_solve {
+            self.solve_again(&mut solved, &jobs, prev, frame);
+        }
         let cands = solved
             .into_iter()
             .map(|(c, t)| {
@@ -619,6 +631,54 @@ impl Tracker {
             .collect();
         self.times.add(&times);
         cands
+    }
+
+    /// The I best association candidates solved again from their poses with the likelihood's
+    /// visibility terms ([`VisibilityTerms`]); each keeps the better-scoring pose. Only the
+    /// leaders, because they are the ones that can survive, and from their own poses, because
+    /// from the prediction the extra terms can pull a whole body round (tried: at 12.5 fps a
+    /// sequence turned to face backwards). Collected in candidate order, whatever the thread
+    /// count.
+    fn solve_again(
+        &self,
+        solved: &mut [(Candidate, StageTimes)],
+        jobs: &[(&Proposal, Option<usize>)],
+        prev: &[Node],
+        frame: &[Vec<Point2<f64>>],
+    ) {
+        let mut order: Vec<usize> = (0..solved.len()).filter(|&i| jobs[i].1.is_some()).collect();
+        order.sort_by(|&a, &b| solved[b].0.log_prob.total_cmp(&solved[a].0.log_prob).then(a.cmp(&b)));
+        order.truncate(self.cfg.states);
+        let again: Vec<(usize, (Candidate, StageTimes))> = order
+            .par_iter()
+            .map_init(
+                || self.pool.get(&self.subject),
+                |solver, &i| {
+                    let (p, job) = jobs[i];
+                    let start = solved[i].0.qpos.clone();
+                    (i, self.solve_job(solver, p, &prev[p.parent], job, frame, Some(&start)))
+                },
+            )
+            .collect();
+        for (i, (c, t)) in again {
+            solved[i].1.add(&t);
+            if c.log_prob > solved[i].0.log_prob {
+                solved[i].0 = c;
+            }
+        }
+    }
+
+    /// The solver's configuration with the likelihood's visibility terms.
+    fn visibility_cfg(&self) -> SolverConfig {
+        SolverConfig {
+            visibility: Some(VisibilityTerms {
+                own_skip: self.vis.own_skip,
+                scale: 0.5 * self.vis.blur,
+                detect_prob: self.vis.detect_prob,
+                floor: self.vis.floor,
+            }),
+            ..self.solver_cfg
+        }
     }
 
     /// Zeroes the velocity of every limb `assoc` gives no detection: with no evidence of its

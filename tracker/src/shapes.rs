@@ -31,6 +31,12 @@ pub struct Shape {
 
 /// Closest distance between the segments [p0, p1] and [q0, q1].
 pub fn segment_segment_distance(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f64>, q1: &Point3<f64>) -> f64 {
+    let (s, t) = segment_segment_closest(p0, p1, q0, q1);
+    ((p0 + (p1 - p0) * s) - (q0 + (q1 - q0) * t)).norm()
+}
+
+/// Parameters (s, t) ∈ [0, 1]² of the closest points p0 + s (p1 − p0) and q0 + t (q1 − q0).
+pub fn segment_segment_closest(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f64>, q1: &Point3<f64>) -> (f64, f64) {
     let d1 = p1 - p0;
     let d2 = q1 - q0;
     let r = p0 - q0;
@@ -65,19 +71,36 @@ pub fn segment_segment_distance(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<
             (s, t)
         }
     };
-    ((p0 + d1 * s) - (q0 + d2 * t)).norm()
+    (s, t)
 }
 
 /// Closest distance from point `c` to the segment [a, b].
 pub fn point_segment_distance(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    (c - (a + (b - a) * point_segment_closest(c, a, b))).norm()
+}
+
+/// Parameter t ∈ [0, 1] of the point a + t (b − a) closest to `c`.
+pub fn point_segment_closest(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     let d = b - a;
     let l2 = d.norm_squared();
-    let t = if l2 > 0.0 {
+    if l2 > 0.0 {
         ((c - a).dot(&d) / l2).clamp(0.0, 1.0)
     } else {
         0.0
-    };
-    (c - (a + d * t)).norm()
+    }
+}
+
+/// Where a segment comes closest to a shape, for the derivative of its clearance: the
+/// clearance, the parameter `s` of the segment's closest point P = a + s (b − a), a point Q
+/// fixed to the shape (on a capsule's axis, a sphere's centre, or P itself in an ellipsoid),
+/// and the gradient n of the clearance in P (a unit vector but for ellipsoids). To first
+/// order, d(clearance) = n · (dP − dQ), with dQ the motion of Q as a point of the shape's body.
+#[derive(Clone, Copy, Debug)]
+pub struct Witness {
+    pub clearance: f64,
+    pub s: f64,
+    pub core: Point3<f64>,
+    pub normal: Vector3<f64>,
 }
 
 impl Shape {
@@ -136,6 +159,62 @@ impl Shape {
                 };
                 let (ua, ub) = (to_unit(a), to_unit(b));
                 (point_segment_distance(&Point3::origin(), &ua, &ub) - 1.0) * radii.min()
+            }
+        }
+    }
+
+    /// [`Shape::clearance`] with where it is attained, for its derivative.
+    pub fn witness(&self, a: &Point3<f64>, b: &Point3<f64>) -> Witness {
+        let unit = |v: Vector3<f64>| {
+            let n = v.norm();
+            if n > 1e-12 {
+                v / n
+            } else {
+                Vector3::z()
+            }
+        };
+        let clearance = self.clearance(a, b);
+        match self.kind {
+            ShapeKind::Capsule { .. } => {
+                let (p, q) = self.axis();
+                let (s, t) = segment_segment_closest(a, b, &p, &q);
+                let core = p + (q - p) * t;
+                let normal = unit((a + (b - a) * s) - core);
+                Witness {
+                    clearance,
+                    s,
+                    core,
+                    normal,
+                }
+            }
+            ShapeKind::Sphere { .. } => {
+                let s = point_segment_closest(&self.centre, a, b);
+                let normal = unit((a + (b - a) * s) - self.centre);
+                Witness {
+                    clearance,
+                    s,
+                    core: self.centre,
+                    normal,
+                }
+            }
+            // clearance = r_min (|u| − 1), u = diag(1/r) Rᵀ (P − C): its gradient in P is
+            // r_min R diag(1/r) û, and the ellipsoid's own motion acts through the body point
+            // at P (centre and rotation together), which is the core.
+            ShapeKind::Ellipsoid { radii } => {
+                let to_unit = |p: &Point3<f64>| {
+                    let l = self.rotation.transpose() * (p - self.centre);
+                    Vector3::new(l.x / radii.x, l.y / radii.y, l.z / radii.z)
+                };
+                let (ua, ub) = (to_unit(a), to_unit(b));
+                let s = point_segment_closest(&Point3::origin(), &Point3::from(ua), &Point3::from(ub));
+                let u = unit(ua + (ub - ua) * s);
+                let normal = self.rotation * Vector3::new(u.x / radii.x, u.y / radii.y, u.z / radii.z) * radii.min();
+                Witness {
+                    clearance,
+                    s,
+                    core: a + (b - a) * s,
+                    normal,
+                }
             }
         }
     }

@@ -73,6 +73,26 @@ pub struct SolverConfig {
     pub step_tolerance: f64,
     /// Stop when a step lowers the cost by less than this fraction.
     pub cost_tolerance: f64,
+    /// Also minimise the visibility terms of the likelihood (`None`: reprojection only).
+    pub visibility: Option<VisibilityTerms>,
+}
+
+/// The likelihood's visibility terms as part of the solve: −ln v for every observed marker
+/// and −ln(1 − λ_D v) for every marker a camera could see but did not, with v the soft
+/// visibility Φ(clearance / scale) against the nearest part. Reprojection alone leaves the
+/// joints that no detection fixes where the prediction put them, which can fold a limb in
+/// front of the marker the association sees, or leave the markers it calls hidden in plain
+/// view; the path score then charges the association for a pose it does not describe.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VisibilityTerms {
+    /// Length of ray (m) along which the marker's own body part is ignored.
+    pub own_skip: f64,
+    /// Scale (m) of the soft edge: half the blur width.
+    pub scale: f64,
+    /// λ_D.
+    pub detect_prob: f64,
+    /// Smallest v.
+    pub floor: f64,
 }
 
 impl Default for SolverConfig {
@@ -82,6 +102,7 @@ impl Default for SolverConfig {
             max_iterations: 30,
             step_tolerance: 1e-3,
             cost_tolerance: 1e-4,
+            visibility: None,
         }
     }
 }
@@ -104,6 +125,13 @@ pub struct PoseSolver {
     /// Marker Jacobians (3 × nv per marker), also lent to callers between solves.
     pub jac: Vec<f64>,
     tangent: Vec<f64>,
+    /// Translational Jacobian of one point (3 × nv), for the visibility terms.
+    point_jac: Vec<f64>,
+    /// The dofs of the limbs ([`crate::limbs::limbs`]): the only ones the visibility terms'
+    /// gradient acts on (their cost still counts everywhere, so LM accepts no step that
+    /// worsens it). The root and trunk are fixed by their markers and the motion; letting the
+    /// terms turn them lets a pose creep round until it faces backwards (seen at 12.5 fps).
+    limb_dof: Vec<bool>,
     /// Per marker, the dofs that move it (its body's ancestors): the only nonzero columns of
     /// its Jacobian, which keeps the normal equations cheap.
     chain: Vec<Vec<usize>>,
@@ -183,6 +211,15 @@ impl PoseSolver {
             data: subject.data(),
             jac: vec![0.0; 3 * subject.nv * subject.n_markers()],
             tangent: vec![0.0; subject.nv],
+            point_jac: vec![0.0; 3 * subject.nv],
+            limb_dof: {
+                let mut v = vec![false; subject.nv];
+                crate::limbs::limbs(subject)
+                    .iter()
+                    .flat_map(|l| l.dofs.iter())
+                    .for_each(|&d| v[d] = true);
+                v
+            },
             chain,
         }
     }
@@ -202,9 +239,10 @@ impl PoseSolver {
         obs: &[Observation],
         prior: Option<&Prior>,
         qpos: &[f64],
-        sigma: f64,
+        cfg: &SolverConfig,
         want_normal: bool,
     ) -> Option<Linearisation> {
+        let sigma = cfg.sigma_px;
         let nv = subject.nv;
         subject.set_pose(&mut self.data, qpos);
         if want_normal {
@@ -241,6 +279,9 @@ impl PoseSolver {
                 }
             }
         }
+        if let Some(vt) = &cfg.visibility {
+            self.visibility_terms(subject, cameras, obs, &markers, vt, &mut cost, normal.as_mut());
+        }
         if let Some((h, _)) = normal.as_mut() {
             // Only the lower triangle was accumulated.
             for x in 0..nv {
@@ -264,6 +305,125 @@ impl PoseSolver {
         Some(Linearisation { cost, normal })
     }
 
+    /// Adds the [`VisibilityTerms`] to the cost and, if given, to the lower triangle of H and
+    /// to g (after `marker_jacobians`, which also ran `mj_comPos`). Each term f(x) of a
+    /// clearance x is linearised as a residual r with ½r² = f: g += f′ ∇x, H += (f′² / 2f) ∇x ∇xᵀ.
+    #[allow(clippy::too_many_arguments)]
+    fn visibility_terms(
+        &mut self,
+        subject: &Subject,
+        cameras: &[Camera],
+        obs: &[Observation],
+        markers: &[Point3<f64>],
+        vt: &VisibilityTerms,
+        cost: &mut f64,
+        mut normal: Option<&mut (DMatrix<f64>, DVector<f64>)>,
+    ) {
+        let nv = subject.nv;
+        let shapes = subject.shapes(&self.data);
+        let mut row = vec![0.0; nv];
+        for (c, cam) in cameras.iter().enumerate() {
+            let centre = cam.centre();
+            for (m, p) in markers.iter().enumerate() {
+                match cam.project(p) {
+                    Some(uv) if cam.in_image(&uv) => {}
+                    _ => continue,
+                }
+                let seen = obs.iter().any(|o| o.camera == c && o.marker == m);
+                let len = (centre - p).norm();
+                if len <= vt.own_skip {
+                    continue;
+                }
+                let skipped = p + (centre - p) * (vt.own_skip / len);
+                let body = subject.marker_bodies[m];
+                // The nearest part (smallest clearance) sets v.
+                let mut best: Option<(crate::shapes::Witness, usize)> = None;
+                for (i, sh) in shapes.iter().enumerate() {
+                    let start = if sh.body == body { &skipped } else { p };
+                    let reach = best.map_or(4.0 * vt.scale, |(w, _)| w.clearance);
+                    if crate::shapes::point_segment_distance(&sh.centre, start, &centre) > sh.bounding_radius() + reach
+                    {
+                        continue;
+                    }
+                    let w = sh.witness(start, &centre);
+                    if w.clearance < reach && best.is_none_or(|(b, _)| w.clearance < b.clearance) {
+                        best = Some((w, i));
+                    }
+                }
+                let Some((w, i)) = best else { continue };
+                let x = w.clearance / vt.scale;
+                let (phi, slope) = crate::visibility::normal_cdf_and_slope(x);
+                if phi <= vt.floor {
+                    *cost += if seen {
+                        -vt.floor.ln()
+                    } else {
+                        -(1.0 - vt.detect_prob * vt.floor).ln()
+                    };
+                    continue;
+                }
+                let dens = slope / vt.scale;
+                // f and df/d(clearance).
+                let (f, df) = if seen {
+                    (-phi.ln(), -dens / phi)
+                } else {
+                    let q = 1.0 - vt.detect_prob * phi;
+                    (-q.ln(), vt.detect_prob * dens / q)
+                };
+                *cost += f;
+                let Some((h, g)) = normal.as_deref_mut() else { continue };
+                if f <= 1e-12 {
+                    continue;
+                }
+                let sh = &shapes[i];
+                let point = [w.core.x, w.core.y, w.core.z];
+                // SAFETY: model and data belong together; point_jac holds 3 × nv values; the
+                // body id comes from the model's own geom table; jacr may be null.
+                unsafe {
+                    mujoco_rs::mujoco_c::mj_jac(
+                        subject.model.ffi(),
+                        self.data.ffi(),
+                        self.point_jac.as_mut_ptr(),
+                        std::ptr::null_mut(),
+                        &point,
+                        sh.body as i32,
+                    )
+                };
+                // The segment's near end moves with the marker: P = start + s (centre − start),
+                // and an own-part start p + k (centre − p)/|centre − p| also turns with the ray.
+                let n = w.normal;
+                let np = if sh.body == body {
+                    let dir = (centre - p) / len;
+                    let k = vt.own_skip / len;
+                    (n - (n - dir * dir.dot(&n)) * k) * (1.0 - w.s)
+                } else {
+                    n * (1.0 - w.s)
+                };
+                let block = &self.jac[m * 3 * nv..(m + 1) * 3 * nv];
+                let qj = &self.point_jac;
+                for (d, r) in row.iter_mut().enumerate() {
+                    let dp = np.x * block[d] + np.y * block[nv + d] + np.z * block[2 * nv + d];
+                    let dq = n.x * qj[d] + n.y * qj[nv + d] + n.z * qj[2 * nv + d];
+                    *r = dp - dq;
+                }
+                // Limbs only: see `limb_dof`.
+                row.iter_mut()
+                    .zip(&self.limb_dof)
+                    .for_each(|(r, &l)| *r = if l { *r } else { 0.0 });
+                let curv = df * df / (2.0 * f);
+                let hs = h.as_mut_slice();
+                for x in 0..nv {
+                    if row[x] == 0.0 {
+                        continue;
+                    }
+                    g[x] += df * row[x];
+                    for y in 0..=x {
+                        hs[y * nv + x] += curv * row[x] * row[y];
+                    }
+                }
+            }
+        }
+    }
+
     /// Minimises the whitened reprojection error of `obs` (plus the prior) from `start`.
     /// Observations whose marker falls behind its camera at some trial pose make that trial
     /// fail and LM back off, so the result always projects.
@@ -277,7 +437,7 @@ impl PoseSolver {
         cfg: &SolverConfig,
     ) -> Solution {
         let mut x = start.to_vec();
-        let Some(lin) = self.linearise(subject, cameras, obs, prior, &x, cfg.sigma_px, false) else {
+        let Some(lin) = self.linearise(subject, cameras, obs, prior, &x, cfg, false) else {
             return Solution {
                 qpos: x,
                 cost: f64::INFINITY,
@@ -302,7 +462,7 @@ impl PoseSolver {
             it += 1;
             let Some(Linearisation {
                 normal: Some((h, g)), ..
-            }) = self.linearise(subject, cameras, obs, prior, &x, cfg.sigma_px, true)
+            }) = self.linearise(subject, cameras, obs, prior, &x, cfg, true)
             else {
                 break;
             };
@@ -336,7 +496,7 @@ impl PoseSolver {
                 subject.integrate(&mut trial, step.as_slice());
                 subject.clamp_to_limits(&mut trial);
                 let new_cost = self
-                    .linearise(subject, cameras, obs, prior, &trial, cfg.sigma_px, false)
+                    .linearise(subject, cameras, obs, prior, &trial, cfg, false)
                     .map_or(f64::INFINITY, |l| l.cost);
                 if new_cost < cost {
                     let small = step.amax() < cfg.step_tolerance;
@@ -423,6 +583,173 @@ mod tests {
             }
         }
         assert!(worst < 1e-6, "worst Jacobian error {worst}");
+    }
+
+    fn terms() -> VisibilityTerms {
+        VisibilityTerms {
+            own_skip: 0.04,
+            scale: 0.01,
+            detect_prob: 0.95,
+            floor: 1e-3,
+        }
+    }
+
+    /// The visibility terms' gradient (with reprojection) against central differences of the
+    /// cost, over random poses seen by a ring of cameras, where parts hide and half-hide markers;
+    /// on the root and trunk the gradient must be reprojection's alone.
+    #[test]
+    fn visibility_terms_gradient_matches_finite_differences() {
+        let s = Subject::humanoid("paper15").unwrap();
+        let rig = Rig::ring(4, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
+        let cfg = SolverConfig {
+            visibility: Some(terms()),
+            ..Default::default()
+        };
+        let mut solver = PoseSolver::new(&s);
+        let mut r = rng(11);
+        let (mut checked, mut worst) = (0, 0.0f64);
+        for _ in 0..12 {
+            let q = random_pose(&s, &mut r);
+            let ms = markers_at(&s, &mut solver.data, &q);
+            // Every other marker seen (1 px off), the rest missed: both kinds of term.
+            let obs: Vec<Observation> = rig
+                .cameras
+                .iter()
+                .enumerate()
+                .flat_map(|(c, cam)| ms.iter().enumerate().map(move |(m, p)| (c, cam, m, p)))
+                .filter(|&(c, _, m, _)| (m + c) % 2 == 0)
+                .filter_map(|(c, cam, m, p)| {
+                    cam.project(p).map(|z| Observation {
+                        marker: m,
+                        camera: c,
+                        z: z + nalgebra::Vector2::new(1.0, -0.5),
+                    })
+                })
+                .collect();
+            let lin = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
+            let plain = SolverConfig::default();
+            let reproj = solver
+                .linearise(&s, &rig.cameras, &obs, None, &q, &plain, true)
+                .unwrap();
+            assert!(lin.cost > reproj.cost, "no visibility term is active");
+            let (_, g) = lin.normal.unwrap();
+            let (_, g_plain) = reproj.normal.unwrap();
+            let h = 1e-6;
+            for dof in 0..s.nv {
+                // The terms move the limbs only: the root's and trunk's gradient is reprojection's.
+                if !solver.limb_dof[dof] {
+                    assert!((g[dof] - g_plain[dof]).abs() < 1e-9, "dof {dof} is not a limb's");
+                    continue;
+                }
+                let at = |sign: f64, solver: &mut PoseSolver| {
+                    let mut dq = vec![0.0; s.nv];
+                    dq[dof] = sign * h;
+                    let mut x = q.clone();
+                    s.integrate(&mut x, &dq);
+                    solver
+                        .linearise(&s, &rig.cameras, &obs, None, &x, &cfg, false)
+                        .unwrap()
+                        .cost
+                };
+                let fd = (at(1.0, &mut solver) - at(-1.0, &mut solver)) / (2.0 * h);
+                let err = (fd - g[dof]).abs() / (1.0 + g[dof].abs());
+                // A step that moves the nearest part past another one makes the cost kinked
+                // there; such dofs are rare and skipped, the rest must agree closely.
+                let kinked = {
+                    let c0 = solver
+                        .linearise(&s, &rig.cameras, &obs, None, &q, &cfg, false)
+                        .unwrap()
+                        .cost;
+                    let second = (at(1.0, &mut solver) + at(-1.0, &mut solver) - 2.0 * c0) / (h * h);
+                    second.abs() > 1e7
+                };
+                if !kinked {
+                    worst = worst.max(err);
+                    checked += 1;
+                }
+            }
+        }
+        let limb = solver.limb_dof.iter().filter(|&&l| l).count();
+        assert!(checked > 12 * limb * 9 / 10, "only {checked} dofs checked");
+        assert!(worst < 1e-4, "worst relative gradient error {worst}");
+    }
+
+    /// A marker that the association sees but the start pose hides behind a part swung in
+    /// front of it is brought into view by the solve with the visibility terms (checked to
+    /// fail without them: 1 of 10).
+    #[test]
+    fn visibility_solve_brings_a_seen_marker_into_view() {
+        use crate::visibility::VisibilityModel;
+        let s = Subject::humanoid("paper15").unwrap();
+        let rig = Rig::ring(1, 4.5, 1.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
+        let mut solver = PoseSolver::new(&s);
+        let vis = VisibilityModel::default();
+        let mut r = rng(5);
+        let (mut cases, mut fixed) = (0, 0);
+        for _ in 0..400 {
+            let truth = random_pose(&s, &mut r);
+            let ms = markers_at(&s, &mut solver.data, &truth);
+            let shapes = s.shapes(&solver.data);
+            let v = |m: usize, c: usize, shapes: &[crate::shapes::Shape], ms: &[Point3<f64>]| {
+                vis.visibility(shapes, &ms[m], s.marker_bodies[m], &rig.cameras[c])
+            };
+            // A marker the truth shows camera 0 (v > 0.9) among the others it hides.
+            let Some(target) = (0..s.n_markers()).find(|&m| v(m, 0, &shapes, &ms) > 0.9) else {
+                continue;
+            };
+            // Start: the truth with the target's limb turned 40° somewhere it is hidden.
+            let mut start = truth.clone();
+            let mut hidden = false;
+            for dof in 6..s.nv {
+                for sign in [1.0, -1.0] {
+                    let mut dq = vec![0.0; s.nv];
+                    dq[dof] = sign * 40f64.to_radians();
+                    let mut x = truth.clone();
+                    s.integrate(&mut x, &dq);
+                    s.clamp_to_limits(&mut x);
+                    let mx = markers_at(&s, &mut solver.data, &x);
+                    let sx = s.shapes(&solver.data);
+                    // Hidden, and the target's own position barely moved (a part swung in front).
+                    if v(target, 0, &sx, &mx) < 0.05 && (mx[target] - ms[target]).norm() < 0.01 {
+                        start = x;
+                        hidden = true;
+                        break;
+                    }
+                }
+                if hidden {
+                    break;
+                }
+            }
+            if !hidden {
+                continue;
+            }
+            cases += 1;
+            let obs: Vec<Observation> = (0..s.n_markers())
+                .filter(|&m| m == target || (m < target && v(m, 0, &shapes, &ms) > 0.5))
+                .filter_map(|m| {
+                    rig.cameras[0].project(&ms[m]).map(|z| Observation {
+                        marker: m,
+                        camera: 0,
+                        z,
+                    })
+                })
+                .collect();
+            let cfg = SolverConfig {
+                visibility: Some(terms()),
+                ..Default::default()
+            };
+            let sol = solver.solve(&s, &rig.cameras, &obs, None, &start, &cfg);
+            let m = markers_at(&s, &mut solver.data, &sol.qpos);
+            let sh = s.shapes(&solver.data);
+            if v(target, 0, &sh, &m) > 0.5 {
+                fixed += 1;
+            }
+            if cases == 10 {
+                break;
+            }
+        }
+        assert!(cases >= 5, "only {cases} cases found");
+        assert!(fixed * 10 >= cases * 8, "{fixed} of {cases} brought into view");
     }
 
     #[test]

@@ -37,14 +37,31 @@ impl Default for VisibilityModel {
 
 /// Standard normal CDF Φ(x) (Abramowitz & Stegun 7.1.26 for erfc; |error| < 1.5e-7).
 pub fn normal_cdf(x: f64) -> f64 {
+    normal_cdf_and_slope(x).0
+}
+
+/// Φ(x) and its exact derivative (the approximation's own, within ~1e-6 of the Gaussian
+/// density), so a solver minimising a cost built from Φ gets the gradient of that cost.
+pub fn normal_cdf_and_slope(x: f64) -> (f64, f64) {
+    const P: f64 = 0.3275911;
+    const A: [f64; 5] = [0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429];
     let z = x.abs() / std::f64::consts::SQRT_2;
-    let t = 1.0 / (1.0 + 0.3275911 * z);
-    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
-    let erfc = poly * (-z * z).exp();
+    let t = 1.0 / (1.0 + P * z);
+    // erfc(z) ≈ e^{−z²} Σ a_i t^{i+1}, and its derivative in z.
+    let (mut poly, mut dpoly) = (0.0, 0.0);
+    for (i, a) in A.iter().enumerate().rev() {
+        poly = poly * t + a;
+        dpoly = dpoly * t + a * (i + 1) as f64;
+    }
+    let e = (-z * z).exp();
+    let erfc = t * poly * e;
+    // d/dz [Σ a_i t^{i+1}] = Σ (i+1) a_i t^i · dt/dz, dt/dz = −P t².
+    let derfc = e * (-P * t * t * dpoly - 2.0 * z * t * poly);
+    let slope = -derfc / (2.0 * std::f64::consts::SQRT_2);
     if x >= 0.0 {
-        1.0 - 0.5 * erfc
+        (1.0 - 0.5 * erfc, slope)
     } else {
-        0.5 * erfc
+        (0.5 * erfc, slope)
     }
 }
 
@@ -105,6 +122,19 @@ impl VisibilityModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normal_cdf_slope_is_its_derivative_and_the_density() {
+        for i in -60..=60 {
+            let x = i as f64 / 10.0 + 0.013;
+            let (_, slope) = normal_cdf_and_slope(x);
+            let h = 1e-6;
+            let fd = (normal_cdf(x + h) - normal_cdf(x - h)) / (2.0 * h);
+            let density = (-0.5 * x * x).exp() / std::f64::consts::TAU.sqrt();
+            assert!((slope - fd).abs() < 1e-8, "x {x}: slope {slope} fd {fd}");
+            assert!((slope - density).abs() < 2e-6, "x {x}: slope {slope} density {density}");
+        }
+    }
 
     #[test]
     fn normal_cdf_matches_known_values() {
