@@ -10,31 +10,25 @@ use trellis_tracker::{Subject, Tracker, TrackerConfig};
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut scene = Scene::load(&root.join("scenes/paper.toml")).expect("paper scene");
-    let cfg = TrackerConfig::default();
-    let (mut frames, mut secs) = (0usize, 0.0);
-    let mut stages = [0.0f64; 3];
-    for seed in 1..=3 {
-        scene.seed = seed;
-        let seq = simulate(&scene, &|_| {}).expect("simulation");
-        let subject = Subject::from_xml(&seq.subject_xml, &seq.meta.markers).expect("subject");
-        let mut tracker = Tracker::new(subject, seq.rig.clone(), cfg.clone(), seq.meta.fps);
-        let t = Instant::now();
-        for f in &seq.observations.frames {
-            tracker.push(&f.cameras);
-        }
-        let _ = tracker.best_path();
-        secs += t.elapsed().as_secs_f64();
-        frames += seq.observations.frames.len();
-        let st = tracker.stage_times();
-        stages[0] += st.association;
-        stages[1] += st.visibility;
-        stages[2] += st.solving;
-    }
-    let ms = 1e3 * secs / frames as f64;
+    let seqs: Vec<_> = (1..=3)
+        .map(|seed| {
+            scene.seed = seed;
+            simulate(&scene, &|_| {}).expect("simulation")
+        })
+        .collect();
+    // The default, then without the visibility solve, back to back: the machine's speed
+    // drifts by more than the difference, so only figures taken together compare.
+    let default = TrackerConfig::default();
+    let paper_update = TrackerConfig {
+        visibility_solve: false,
+        ..TrackerConfig::default()
+    };
+    let (ms, stages, frames) = track_all(&seqs, &default);
+    let (ms_paper, _, _) = track_all(&seqs, &paper_update);
     println!(
         "paper.toml, I = {}, J = {}, {} threads: {:.2} ms/frame, {:.0} frames/s ({:.1}× real time at 25 fps)",
-        cfg.states,
-        cfg.hypotheses,
+        default.states,
+        default.hypotheses,
         rayon::current_num_threads(),
         ms,
         1e3 / ms,
@@ -46,6 +40,10 @@ fn main() {
         per(stages[0]),
         per(stages[1]),
         per(stages[2])
+    );
+    println!(
+        "  without the visibility solve: {ms_paper:.2} ms/frame ({:.2}× the time)",
+        ms / ms_paper
     );
     let time = |n: usize, f: &mut dyn FnMut()| {
         let t = Instant::now();
@@ -70,4 +68,26 @@ fn main() {
         "  tracker frame 15×(20+15), J = 10, components + Murty: {:.1} µs",
         time(500, &mut || drop(k_best(&frame, 10)))
     );
+}
+
+/// Tracks every sequence with `cfg`: ms per frame, stage CPU seconds, frames.
+fn track_all(seqs: &[trellis_sim::Sequence], cfg: &TrackerConfig) -> (f64, [f64; 3], usize) {
+    let (mut frames, mut secs) = (0usize, 0.0);
+    let mut stages = [0.0f64; 3];
+    for seq in seqs {
+        let subject = Subject::from_xml(&seq.subject_xml, &seq.meta.markers).expect("subject");
+        let mut tracker = Tracker::new(subject, seq.rig.clone(), cfg.clone(), seq.meta.fps);
+        let t = Instant::now();
+        for f in &seq.observations.frames {
+            tracker.push(&f.cameras);
+        }
+        let _ = tracker.best_path();
+        secs += t.elapsed().as_secs_f64();
+        frames += seq.observations.frames.len();
+        let st = tracker.stage_times();
+        stages[0] += st.association;
+        stages[1] += st.visibility;
+        stages[2] += st.solving;
+    }
+    (1e3 * secs / frames as f64, stages, frames)
 }
