@@ -1,6 +1,7 @@
 //! Developer scan of recovery: `away SEQDIR FROM TO` tracks the sequence with the detections of
 //! frames FROM..TO reduced to the false alarms (the subject out of view) and prints the
-//! accuracy of the final best path from a second after TO.
+//! accuracy of the final best path from a second after TO (AWAY_PAPER=1: without the
+//! visibility solve).
 mod common;
 
 use std::path::PathBuf;
@@ -25,7 +26,12 @@ fn main() {
         }
     }
     let after = g1 + (seq.meta.fps.round() as usize);
-    let mut t = Tracker::new(seq.subject, seq.rig, TrackerConfig::default(), seq.meta.fps);
+    // AWAY_PAPER=1: the paper's pose update (no visibility solve), for comparison.
+    let cfg = TrackerConfig {
+        visibility_solve: std::env::var("AWAY_PAPER").is_err(),
+        ..TrackerConfig::default()
+    };
+    let mut t = Tracker::new(seq.subject, seq.rig, cfg, seq.meta.fps);
     for f in &frames {
         t.push(f);
     }
