@@ -23,8 +23,19 @@ fn main() {
         visibility_solve: false,
         ..TrackerConfig::default()
     };
-    let (ms, stages, frames) = track_all(&seqs, &default);
-    let (ms_paper, _, _) = track_all(&seqs, &paper_update);
+    // Alternated sequence by sequence, three rounds, so a drift in between hits both alike.
+    let (mut secs, mut secs_paper, mut stages, mut frames) = (0.0, 0.0, [0.0f64; 3], 0usize);
+    for _ in 0..3 {
+        for seq in &seqs {
+            let (t, st, n) = track_one(seq, &default);
+            secs += t;
+            stages.iter_mut().zip(st).for_each(|(a, b)| *a += b);
+            frames += n;
+            secs_paper += track_one(seq, &paper_update).0;
+        }
+    }
+    let ms = 1e3 * secs / frames as f64;
+    let ms_paper = 1e3 * secs_paper / frames as f64;
     println!(
         "paper.toml, I = {}, J = {}, {} threads: {:.2} ms/frame, {:.0} frames/s ({:.1}× real time at 25 fps)",
         default.states,
@@ -70,24 +81,20 @@ fn main() {
     );
 }
 
-/// Tracks every sequence with `cfg`: ms per frame, stage CPU seconds, frames.
-fn track_all(seqs: &[trellis_sim::Sequence], cfg: &TrackerConfig) -> (f64, [f64; 3], usize) {
-    let (mut frames, mut secs) = (0usize, 0.0);
-    let mut stages = [0.0f64; 3];
-    for seq in seqs {
-        let subject = Subject::from_xml(&seq.subject_xml, &seq.meta.markers).expect("subject");
-        let mut tracker = Tracker::new(subject, seq.rig.clone(), cfg.clone(), seq.meta.fps);
-        let t = Instant::now();
-        for f in &seq.observations.frames {
-            tracker.push(&f.cameras);
-        }
-        let _ = tracker.best_path();
-        secs += t.elapsed().as_secs_f64();
-        frames += seq.observations.frames.len();
-        let st = tracker.stage_times();
-        stages[0] += st.association;
-        stages[1] += st.visibility;
-        stages[2] += st.solving;
+/// Tracks one sequence with `cfg`: seconds, stage CPU seconds, frames.
+fn track_one(seq: &trellis_sim::Sequence, cfg: &TrackerConfig) -> (f64, [f64; 3], usize) {
+    let subject = Subject::from_xml(&seq.subject_xml, &seq.meta.markers).expect("subject");
+    let mut tracker = Tracker::new(subject, seq.rig.clone(), cfg.clone(), seq.meta.fps);
+    let t = Instant::now();
+    for f in &seq.observations.frames {
+        tracker.push(&f.cameras);
     }
-    (1e3 * secs / frames as f64, stages, frames)
+    let _ = tracker.best_path();
+    let secs = t.elapsed().as_secs_f64();
+    let st = tracker.stage_times();
+    (
+        secs,
+        [st.association, st.visibility, st.solving],
+        seq.observations.frames.len(),
+    )
 }
