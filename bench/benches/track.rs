@@ -1,6 +1,7 @@
 //! Benchmark: tracking speed on `scenes/paper.toml` (2 cameras, 25 fps, 15 markers) with the
 //! default I and J, all cores (rayon), with the per-stage breakdown; plus the k-best
-//! assignment kernels. Run with `cargo bench -p trellis-bench --bench track`.
+//! assignment kernels; and the time without the visibility solve, timed alternately with the
+//! default. Run with `cargo bench -p trellis-bench --bench track`.
 use std::path::Path;
 use std::time::Instant;
 use trellis_sim::{simulate, Scene};
