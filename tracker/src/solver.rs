@@ -4,7 +4,8 @@
 //! (`mj_integratePos`), so the root quaternion stays a unit quaternion; hinge angles are
 //! projected back into their limits after every step. An optional Gaussian prior around the
 //! prediction holds joints that no detection constrains (switchable: the paper uses the
-//! likelihood alone).
+//! likelihood alone), and the likelihood's visibility terms can join the cost
+//! ([`VisibilityTerms`], the tracker's second solve of its leading candidates).
 use crate::camera::Camera;
 use crate::subject::{Data, Subject};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
