@@ -11,7 +11,7 @@ use crate::camera::Camera;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor};
 use crate::rig::Rig;
-use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool, VisibilityTerms};
+use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool};
 use crate::subject::Subject;
 use crate::visibility::VisibilityModel;
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
@@ -634,7 +634,7 @@ impl Tracker {
     }
 
     /// The I best association candidates solved again from their poses with the likelihood's
-    /// visibility terms ([`VisibilityTerms`]); each keeps the better-scoring pose. Only the
+    /// visibility terms ([`SolverConfig::visibility`]); each keeps the better-scoring pose. Only the
     /// leaders, because they are the ones that can survive, and from their own poses, because
     /// from the prediction the extra terms can pull a whole body round (tried: at 12.5 fps a
     /// sequence turned to face backwards). Collected in candidate order, whatever the thread
@@ -671,12 +671,7 @@ impl Tracker {
     /// The solver's configuration with the likelihood's visibility terms.
     fn visibility_cfg(&self) -> SolverConfig {
         SolverConfig {
-            visibility: Some(VisibilityTerms {
-                own_skip: self.vis.own_skip,
-                scale: 0.5 * self.vis.blur,
-                detect_prob: self.vis.detect_prob,
-                floor: self.vis.floor,
-            }),
+            visibility: Some(self.vis),
             ..self.solver_cfg
         }
     }

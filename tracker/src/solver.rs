@@ -5,9 +5,10 @@
 //! projected back into their limits after every step. An optional Gaussian prior around the
 //! prediction holds joints that no detection constrains (switchable: the paper uses the
 //! likelihood alone), and the likelihood's visibility terms can join the cost
-//! ([`VisibilityTerms`], the tracker's second solve of its leading candidates).
+//! ([`SolverConfig::visibility`], the tracker's second solve of its leading candidates).
 use crate::camera::Camera;
 use crate::subject::{Data, Subject};
+use crate::visibility::{Nearest, VisibilityModel};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
 
 /// One detection assigned to one marker in one camera.
@@ -74,26 +75,13 @@ pub struct SolverConfig {
     pub step_tolerance: f64,
     /// Stop when a step lowers the cost by less than this fraction.
     pub cost_tolerance: f64,
-    /// Also minimise the visibility terms of the likelihood (`None`: reprojection only).
-    pub visibility: Option<VisibilityTerms>,
-}
-
-/// The likelihood's visibility terms as part of the solve: −ln v for every observed marker
-/// and −ln(1 − λ_D v) for every marker a camera could see but did not, with v the soft
-/// visibility Φ(clearance / scale) against the nearest part. Reprojection alone leaves the
-/// joints that no detection fixes where the prediction put them, which can fold a limb in
-/// front of the marker the association sees, or leave the markers it calls hidden in plain
-/// view; the path score then charges the association for a pose it does not describe.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct VisibilityTerms {
-    /// Length of ray (m) along which the marker's own body part is ignored.
-    pub own_skip: f64,
-    /// Scale (m) of the soft edge: half the blur width.
-    pub scale: f64,
-    /// λ_D.
-    pub detect_prob: f64,
-    /// Smallest v.
-    pub floor: f64,
+    /// Also minimise the likelihood's visibility terms under this model (`None`: reprojection
+    /// only): −ln v for every observed marker and −ln(1 − λ_D v) for every marker a camera
+    /// could see but did not. Reprojection alone leaves the joints that no detection fixes
+    /// where the prediction put them, which can fold a limb in front of the marker the
+    /// association sees, or leave the markers it calls hidden in plain view; the path score
+    /// then charges the association for a pose it does not describe.
+    pub visibility: Option<VisibilityModel>,
 }
 
 impl Default for SolverConfig {
@@ -306,7 +294,7 @@ impl PoseSolver {
         Some(Linearisation { cost, normal })
     }
 
-    /// Adds the [`VisibilityTerms`] to the cost and, if given, to the lower triangle of H and
+    /// Adds the visibility terms of [`SolverConfig::visibility`] to the cost and, if given, to the lower triangle of H and
     /// to g (after `marker_jacobians`, which also ran `mj_comPos`). Each term f(x) of a
     /// clearance x is linearised as a residual r with ½r² = f: g += f′ ∇x, H += (f′² / 2f) ∇x ∇xᵀ.
     #[allow(clippy::too_many_arguments)]
@@ -316,43 +304,29 @@ impl PoseSolver {
         cameras: &[Camera],
         obs: &[Observation],
         markers: &[Point3<f64>],
-        vt: &VisibilityTerms,
+        vt: &VisibilityModel,
         cost: &mut f64,
         mut normal: Option<&mut (DMatrix<f64>, DVector<f64>)>,
     ) {
         let nv = subject.nv;
         let shapes = subject.shapes(&self.data);
         let mut row = vec![0.0; nv];
+        let scale = 0.5 * vt.blur;
         for (c, cam) in cameras.iter().enumerate() {
             let centre = cam.centre();
             for (m, p) in markers.iter().enumerate() {
-                match cam.project(p) {
-                    Some(uv) if cam.in_image(&uv) => {}
-                    _ => continue,
-                }
                 let seen = obs.iter().any(|o| o.camera == c && o.marker == m);
-                let len = (centre - p).norm();
-                if len <= vt.own_skip {
-                    continue;
-                }
-                let skipped = p + (centre - p) * (vt.own_skip / len);
                 let body = subject.marker_bodies[m];
-                // The nearest part (smallest clearance) sets v.
-                let mut best: Option<(crate::shapes::Witness, usize)> = None;
-                for (i, sh) in shapes.iter().enumerate() {
-                    let start = if sh.body == body { &skipped } else { p };
-                    let reach = best.map_or(4.0 * vt.scale, |(w, _)| w.clearance);
-                    if crate::shapes::point_segment_distance(&sh.centre, start, &centre) > sh.bounding_radius() + reach
-                    {
-                        continue;
-                    }
-                    let w = sh.witness(start, &centre);
-                    if w.clearance < reach && best.is_none_or(|(b, _)| w.clearance < b.clearance) {
-                        best = Some((w, i));
-                    }
-                }
-                let Some((w, i)) = best else { continue };
-                let x = w.clearance / vt.scale;
+                // Nothing near the ray (or no ray): v is constant, the term too.
+                let Some(Nearest {
+                    witness: w,
+                    part: i,
+                    len,
+                }) = vt.nearest_part(&shapes, p, body, cam)
+                else {
+                    continue;
+                };
+                let x = w.clearance / scale;
                 let (phi, slope) = crate::visibility::normal_cdf_and_slope(x);
                 if phi <= vt.floor {
                     *cost += if seen {
@@ -362,7 +336,7 @@ impl PoseSolver {
                     };
                     continue;
                 }
-                let dens = slope / vt.scale;
+                let dens = slope / scale;
                 // f and df/d(clearance).
                 let (f, df) = if seen {
                     (-phi.ln(), -dens / phi)
@@ -586,15 +560,6 @@ mod tests {
         assert!(worst < 1e-6, "worst Jacobian error {worst}");
     }
 
-    fn terms() -> VisibilityTerms {
-        VisibilityTerms {
-            own_skip: 0.04,
-            scale: 0.01,
-            detect_prob: 0.95,
-            floor: 1e-3,
-        }
-    }
-
     /// The visibility terms' gradient (with reprojection) against central differences of the
     /// cost, over random poses seen by a ring of cameras, where parts hide and half-hide markers;
     /// on the root and trunk the gradient must be reprojection's alone.
@@ -603,7 +568,7 @@ mod tests {
         let s = Subject::humanoid("paper15").unwrap();
         let rig = Rig::ring(4, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
         let cfg = SolverConfig {
-            visibility: Some(terms()),
+            visibility: Some(VisibilityModel::default()),
             ..Default::default()
         };
         let mut solver = PoseSolver::new(&s);
@@ -680,7 +645,6 @@ mod tests {
     /// fail without them: 1 of 10).
     #[test]
     fn visibility_solve_brings_a_seen_marker_into_view() {
-        use crate::visibility::VisibilityModel;
         let s = Subject::humanoid("paper15").unwrap();
         let rig = Rig::ring(1, 4.5, 1.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
         let mut solver = PoseSolver::new(&s);
@@ -736,7 +700,7 @@ mod tests {
                 })
                 .collect();
             let cfg = SolverConfig {
-                visibility: Some(terms()),
+                visibility: Some(VisibilityModel::default()),
                 ..Default::default()
             };
             let sol = solver.solve(&s, &rig.cameras, &obs, None, &start, &cfg);

@@ -9,8 +9,18 @@
 //! body part is ignored for the first few centimetres of the ray, so the skin a marker sits on
 //! does not hide it while the far side of the same limb still can.
 use crate::camera::Camera;
-use crate::shapes::Shape;
+use crate::shapes::{Shape, Witness};
 use nalgebra::Point3;
+
+/// See [`VisibilityModel::nearest_part`].
+#[derive(Clone, Copy, Debug)]
+pub struct Nearest {
+    pub witness: Witness,
+    /// Index of the part in the shapes given.
+    pub part: usize,
+    /// Distance from the marker to the camera centre.
+    pub len: f64,
+}
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisibilityModel {
@@ -113,6 +123,38 @@ impl VisibilityModel {
         v.max(self.floor)
     }
 
+    /// The part nearest to the ray from a marker at `p` on body `body` to `camera` (smallest
+    /// clearance, within 4 edge scales w/2, the marker's own part from `own_skip` on), which
+    /// sets v = max(Φ(clearance / (w/2)), floor); with `len`, the ray's length. `None` when
+    /// nothing dims the marker or it cannot be seen at all (outside the image, behind the
+    /// camera, or nearer the camera than `own_skip`). For the solver's visibility terms: the
+    /// same model as [`VisibilityModel::visibility`], with where its edge is attained.
+    pub fn nearest_part(&self, shapes: &[Shape], p: &Point3<f64>, body: usize, camera: &Camera) -> Option<Nearest> {
+        match camera.project(p) {
+            Some(uv) if camera.in_image(&uv) => {}
+            _ => return None,
+        }
+        let centre = camera.centre();
+        let len = (centre - p).norm();
+        if len <= self.own_skip {
+            return None;
+        }
+        let skipped = p + (centre - p) * (self.own_skip / len);
+        let mut best: Option<(Witness, usize)> = None;
+        for (i, sh) in shapes.iter().enumerate() {
+            let start = if sh.body == body { &skipped } else { p };
+            let reach = best.map_or(2.0 * self.blur, |(w, _)| w.clearance);
+            if crate::shapes::point_segment_distance(&sh.centre, start, &centre) > sh.bounding_radius() + reach {
+                continue;
+            }
+            let w = sh.witness(start, &centre);
+            if w.clearance < reach && best.is_none_or(|(b, _)| w.clearance < b.clearance) {
+                best = Some((w, i));
+            }
+        }
+        best.map(|(witness, part)| Nearest { witness, part, len })
+    }
+
     /// P_D = λ_D · v.
     pub fn detect_prob(&self, shapes: &[Shape], p: &Point3<f64>, body: usize, camera: &Camera) -> f64 {
         self.detect_prob * self.visibility(shapes, p, body, camera)
@@ -134,6 +176,42 @@ mod tests {
             assert!((slope - fd).abs() < 1e-8, "x {x}: slope {slope} fd {fd}");
             assert!((slope - density).abs() < 2e-6, "x {x}: slope {slope} density {density}");
         }
+    }
+
+    /// The nearest part that the solver's visibility terms use gives the model's own v:
+    /// Φ(clearance / (w/2)) floored, and v ≈ 1 (or 0 out of view) where there is none.
+    #[test]
+    fn nearest_part_gives_the_visibility() {
+        use crate::rig::Rig;
+        use crate::subject::Subject;
+        let s = Subject::humanoid("paper15").unwrap();
+        let rig = Rig::ring(4, 4.5, 1.5, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
+        let vis = VisibilityModel::default();
+        let mut d = s.data();
+        let (mut near, mut x) = (0, 0.37);
+        for k in 0..12 {
+            let mut q = s.a_pose(0.2 * k as f64 - 1.0, 0.1, 0.5 * k as f64);
+            for j in &s.joints {
+                x = (x * 7.31 + 0.13) % 1.0;
+                q[j.qpos] = j.range[0] + (0.2 + 0.6 * x) * (j.range[1] - j.range[0]);
+            }
+            s.set_pose(&mut d, &q);
+            let (ms, shapes) = (s.markers(&d), s.shapes(&d));
+            for cam in &rig.cameras {
+                for (m, p) in ms.iter().enumerate() {
+                    let v = vis.visibility(&shapes, p, s.marker_bodies[m], cam);
+                    match vis.nearest_part(&shapes, p, s.marker_bodies[m], cam) {
+                        Some(n) => {
+                            near += 1;
+                            let expect = normal_cdf(n.witness.clearance / (0.5 * vis.blur)).max(vis.floor);
+                            assert!((v - expect).abs() < 1e-12, "v {v} against {expect}");
+                        }
+                        None => assert!(v == 0.0 || v > 0.9999, "v {v} with no part near"),
+                    }
+                }
+            }
+        }
+        assert!(near > 50, "only {near} rays pass near a part");
     }
 
     #[test]
