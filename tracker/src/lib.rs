@@ -16,6 +16,7 @@ pub mod rig;
 pub mod run;
 pub mod shapes;
 pub mod solver;
+pub mod spd;
 pub mod subject;
 pub mod visibility;
 

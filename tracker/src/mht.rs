@@ -96,8 +96,9 @@ pub struct FrameResult {
 struct Node {
     parent: Option<usize>,
     qpos: Option<Vec<f64>>,
-    /// Posterior covariance of the state (tangent space); kept for the latest frame only.
-    cov: Option<DMatrix<f64>>,
+    /// Posterior information of the state (tangent space); kept for the latest frame only,
+    /// and inverted to a covariance only when the node proposes (in parallel, not here).
+    info: Option<DMatrix<f64>>,
     assoc: Vec<CameraAssociation>,
     log_prob: f64,
     /// Tangent velocity per frame along this path (`None` on a path's first frame, or where
@@ -346,7 +347,11 @@ impl Tracker {
     /// constant-velocity model's process noise.
     fn predicted_covariance(&self, node: &Node) -> DMatrix<f64> {
         let nv = self.subject.nv;
-        let mut p = node.cov.clone().unwrap_or_else(|| DMatrix::zeros(nv, nv));
+        let mut p = node
+            .info
+            .clone()
+            .and_then(|h| h.cholesky())
+            .map_or_else(|| DMatrix::zeros(nv, nv), |l| l.inverse());
         for (d, q) in self.prediction_std().iter().enumerate() {
             p[(d, d)] += q * q;
         }
@@ -400,7 +405,12 @@ impl Tracker {
             .cameras
             .iter()
             .map(|cam| {
-                let mut p = CameraPrediction::default();
+                let n = markers.len();
+                let mut p = CameraPrediction {
+                    uv: Vec::with_capacity(n),
+                    pd: Vec::with_capacity(n),
+                    cov: Vec::with_capacity(n),
+                };
                 for (m, x) in markers.iter().enumerate() {
                     match cam.project_with_jacobian(x) {
                         Some((uv, j)) => {
@@ -588,37 +598,48 @@ impl Tracker {
         (cand, times)
     }
 
+    /// The solve jobs of a proposal (see [`Tracker::solve_job`]): each of its associations,
+    /// and for the best hypothesis the wide-gate re-association (`None`), unless J = 1.
+    fn jobs_of(&self, p: &Proposal) -> Vec<Option<usize>> {
+        let wide = p.parent == 0 && self.cfg.hypotheses > 1;
+        (0..p.assocs.len()).map(Some).chain(wide.then_some(None)).collect()
+    }
+
     /// Every retained hypothesis extended by its J best associations (and the best one by a
     /// wide-gate re-association; J = 1 is the single-hypothesis tracker: one association per
-    /// frame, nothing else). Proposals, then every candidate's solve, run in parallel; the
+    /// frame, nothing else), then the leaders' second solve ([`Tracker::solve_again`]). The
     /// candidates come back in a fixed order, whatever the thread count.
     fn extend_all(&mut self, prev: &[Node], frame: &[Vec<Point2<f64>>]) -> Vec<Candidate> {
-        let proposals: Vec<(Option<Proposal>, StageTimes)> = prev
+        // Each hypothesis proposes and then solves its own candidates, nested, so a worker
+        // that finishes early takes on another hypothesis' solves rather than wait for every
+        // proposal. Collected in hypothesis order, whatever the thread count.
+        type Solved = Vec<(Candidate, StageTimes)>;
+        let (proposals, nested): (Vec<(Option<Proposal>, StageTimes)>, Vec<Solved>) = prev
             .par_iter()
             .enumerate()
-            .map_init(
-                || self.pool.get(&self.subject),
-                |solver, (i, n)| self.propose(solver, i, n, frame),
-            )
-            .collect();
-        let mut jobs: Vec<(&Proposal, Option<usize>)> = Vec::new();
+            .map(|(i, n)| {
+                let (p, t) = self.propose(&mut self.pool.get(&self.subject), i, n, frame);
+                let solved = p.as_ref().map_or_else(Vec::new, |p| {
+                    self.jobs_of(p)
+                        .into_par_iter()
+                        .map_init(
+                            || self.pool.get(&self.subject),
+                            |solver, job| self.solve_job(solver, p, n, job, frame, None),
+                        )
+                        .collect()
+                });
+                ((p, t), solved)
+            })
+            .unzip();
         let mut times = StageTimes::default();
+        let mut jobs: Vec<(&Proposal, Option<usize>)> = Vec::new();
         for (p, t) in &proposals {
             times.add(t);
             if let Some(p) = p {
-                jobs.extend((0..p.assocs.len()).map(|j| (p, Some(j))));
-                if p.parent == 0 && self.cfg.hypotheses > 1 {
-                    jobs.push((p, None));
-                }
+                jobs.extend(self.jobs_of(p).into_iter().map(|j| (p, j)));
             }
         }
-        let mut solved: Vec<(Candidate, StageTimes)> = jobs
-            .par_iter()
-            .map_init(
-                || self.pool.get(&self.subject),
-                |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame, None),
-            )
-            .collect();
+        let mut solved: Solved = nested.into_iter().flatten().collect();
         if self.cfg.visibility_solve {
             self.solve_again(&mut solved, &jobs, prev, frame);
         }
@@ -672,6 +693,10 @@ impl Tracker {
     fn visibility_cfg(&self) -> SolverConfig {
         SolverConfig {
             visibility: Some(self.vis),
+            // The visibility cost is kinked where the nearest part changes, so runs of rejected
+            // steps are common and seldom end in a gain; the result is kept only if it scores
+            // better anyway.
+            max_rejections: 2,
             ..self.solver_cfg
         }
     }
@@ -690,7 +715,7 @@ impl Tracker {
 
     /// Posterior information from the solver's (plus the predicted covariance's information
     /// when the prior was not part of the solve), with a floor of 0.01 (10 m / 10 rad) so a
-    /// dof no detection constrains stays finite. Only survivors invert it ([`Tracker::select`]).
+    /// dof no detection constrains stays finite. Only survivors invert it, when they propose.
     fn posterior(&self, information: Option<&DMatrix<f64>>, pred: Option<&DMatrix<f64>>) -> DMatrix<f64> {
         let nv = self.subject.nv;
         let mut h = information.cloned().unwrap_or_else(|| DMatrix::zeros(nv, nv));
@@ -916,7 +941,7 @@ impl Tracker {
             vec![Node {
                 parent,
                 qpos: None,
-                cov: None,
+                info: None,
                 assoc: vec![vec![None; self.subject.n_markers()]; frame.len()],
                 log_prob: 0.0,
                 velocity: None,
@@ -928,9 +953,9 @@ impl Tracker {
         };
         self.update_quality(&nodes[0], &frame);
         self.update_suspects(&nodes[0], &frame, top_check);
-        // Only the latest frame's covariances are needed again.
+        // Only the latest frame's information is needed again.
         if let Some(last) = self.history.last_mut() {
-            last.iter_mut().for_each(|n| n.cov = None);
+            last.iter_mut().for_each(|n| n.info = None);
         }
         self.history.push(nodes);
         self.frames.push(frame);
@@ -1001,7 +1026,7 @@ impl Tracker {
         Node {
             parent: c.parent,
             qpos: Some(c.qpos),
-            cov: c.info.cholesky().map(|l| l.inverse()),
+            info: Some(c.info),
             assoc: c.assoc,
             log_prob: c.log_prob,
             velocity: c.velocity,

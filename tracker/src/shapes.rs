@@ -90,6 +90,36 @@ pub fn point_segment_closest(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) 
     }
 }
 
+/// A segment prepared for many distance queries (a ray from a marker to a camera, culled
+/// against every part of the body): its direction and squared length are computed once.
+#[derive(Clone, Copy, Debug)]
+pub struct Segment {
+    a: Point3<f64>,
+    d: Vector3<f64>,
+    l2: f64,
+}
+
+impl Segment {
+    pub fn new(a: &Point3<f64>, b: &Point3<f64>) -> Segment {
+        let d = b - a;
+        Segment {
+            a: *a,
+            d,
+            l2: d.norm_squared(),
+        }
+    }
+
+    /// Squared distance from `c` to the segment.
+    pub fn distance_squared(&self, c: &Point3<f64>) -> f64 {
+        let t = if self.l2 > 0.0 {
+            ((c - self.a).dot(&self.d) / self.l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (c - (self.a + self.d * t)).norm_squared()
+    }
+}
+
 /// Where a segment comes closest to a shape, for the derivative of its clearance: the
 /// clearance, the parameter `s` of the segment's closest point P = a + s (b − a), a point Q
 /// fixed to the shape (on a capsule's axis, a sphere's centre, or P itself in an ellipsoid),

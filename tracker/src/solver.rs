@@ -7,6 +7,7 @@
 //! likelihood alone), and the likelihood's visibility terms can join the cost
 //! ([`SolverConfig::visibility`], the tracker's second solve of its leading candidates).
 use crate::camera::Camera;
+use crate::shapes::{Segment, Shape};
 use crate::subject::{Data, Subject};
 use crate::visibility::{Nearest, VisibilityModel};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
@@ -19,50 +20,38 @@ pub struct Observation {
     pub z: Point2<f64>,
 }
 
-/// A Gaussian prior on the state in square-root information form: the tangent deviation
-/// δ = x ⊖ mean costs ½|W δ|², i.e. covariance (WᵀW)⁻¹.
+/// A Gaussian prior on the state in information form: the tangent deviation δ = x ⊖ mean
+/// costs ½ δᵀ Λ δ, i.e. covariance Λ⁻¹.
 #[derive(Clone, Debug)]
 pub struct Prior {
     pub mean: Vec<f64>,
-    /// nv × nv; a zero row leaves that direction free.
-    pub sqrt_info: DMatrix<f64>,
-    /// WᵀW, computed once.
+    /// Λ (nv × nv); a zero row and column leave that direction free.
     info: DMatrix<f64>,
 }
 
 impl Prior {
     /// Independent dofs with the given std each (`f64::INFINITY` leaves a dof free).
     pub fn diagonal(mean: Vec<f64>, std: &[f64]) -> Prior {
-        let w = DVector::from_iterator(std.len(), std.iter().map(|s| 1.0 / s));
-        // WᵀW directly: the dense product costs n³ for n nonzero entries.
-        let info = DMatrix::from_diagonal(&w.map(|v| v * v));
-        Prior {
-            mean,
-            sqrt_info: DMatrix::from_diagonal(&w),
-            info,
-        }
+        let info = DMatrix::from_diagonal(&DVector::from_iterator(std.len(), std.iter().map(|s| 1.0 / (s * s))));
+        Prior { mean, info }
     }
 
-    /// From a covariance matrix: W = L⁻¹ where P = L Lᵀ. `None` if P is not positive definite.
+    /// From a covariance matrix P: Λ = P⁻¹ by its Cholesky factor. `None` if P is not
+    /// positive definite.
     pub fn from_covariance(mean: Vec<f64>, cov: &DMatrix<f64>) -> Option<Prior> {
-        let l = cov.clone().cholesky()?.l();
-        let w = l.solve_lower_triangular(&DMatrix::identity(cov.nrows(), cov.ncols()))?;
-        Some(Prior::new(mean, w))
+        let info = cov.clone().cholesky()?.inverse();
+        Some(Prior { mean, info })
     }
 
-    pub fn new(mean: Vec<f64>, sqrt_info: DMatrix<f64>) -> Prior {
-        let info = sqrt_info.tr_mul(&sqrt_info);
-        Prior { mean, sqrt_info, info }
-    }
-
-    /// WᵀW, the prior's information matrix.
+    /// Λ, the prior's information matrix.
     pub fn information(&self) -> &DMatrix<f64> {
         &self.info
     }
 
-    /// ½|W (x ⊖ mean)|² for a tangent deviation `delta`.
+    /// ½ δᵀ Λ δ for a tangent deviation `delta`.
     pub fn cost(&self, delta: &[f64]) -> f64 {
-        0.5 * (&self.sqrt_info * DVector::from_column_slice(delta)).norm_squared()
+        let d = DVector::from_column_slice(delta);
+        0.5 * d.dot(&(&self.info * &d))
     }
 }
 
@@ -75,6 +64,8 @@ pub struct SolverConfig {
     pub step_tolerance: f64,
     /// Stop when a step lowers the cost by less than this fraction.
     pub cost_tolerance: f64,
+    /// Rejected steps (each with more damping) before an iteration gives up.
+    pub max_rejections: usize,
     /// Also minimise the likelihood's visibility terms under this model (`None`: reprojection
     /// only): −ln v for every observed marker and −ln(1 − λ_D v) for every marker a camera
     /// could see but did not. Reprojection alone leaves the joints that no detection fixes
@@ -91,6 +82,7 @@ impl Default for SolverConfig {
             max_iterations: 30,
             step_tolerance: 1e-3,
             cost_tolerance: 1e-4,
+            max_rejections: 7,
             visibility: None,
         }
     }
@@ -124,6 +116,87 @@ pub struct PoseSolver {
     /// Per marker, the dofs that move it (its body's ancestors): the only nonzero columns of
     /// its Jacobian, which keeps the normal equations cheap.
     chain: Vec<Vec<usize>>,
+    /// The normal equations at the last linearisation: H (nv × nv, column-major, lower
+    /// triangle) and g, and the buffers of the damped factorisation and its step.
+    h: Vec<f64>,
+    g: Vec<f64>,
+    factor: Vec<f64>,
+    step: Vec<f64>,
+    /// The parts near each ray, for the visibility terms.
+    near: NearParts,
+}
+
+/// Slack (m) of [`NearParts`]: how far the parts and markers may move in total before the
+/// lists are rebuilt.
+const NEAR_MARGIN: f64 = 0.05;
+
+/// Per camera and marker, the parts within the visibility's reach plus [`NEAR_MARGIN`] of
+/// the ray at some pose, with that pose's part centres, markers and camera centres. The
+/// distance from a part's centre to a ray moves by at most the centre's own motion plus the
+/// ray's near end's (under twice the marker's); so while those add up to no more than the
+/// margin, a part not listed is still beyond reach and the visibility terms, testing only
+/// the listed ones, give exactly the answer of testing all. The second solve barely moves
+/// the pose, so one list serves most of its evaluations.
+#[derive(Default)]
+struct NearParts {
+    parts: Vec<Vec<usize>>,
+    centres: Vec<Point3<f64>>,
+    markers: Vec<Point3<f64>>,
+    cameras: Vec<Point3<f64>>,
+}
+
+impl NearParts {
+    fn valid(&self, shapes: &[Shape], markers: &[Point3<f64>], cameras: &[Camera]) -> bool {
+        if self.centres.len() != shapes.len()
+            || self.markers.len() != markers.len()
+            || self.cameras.len() != cameras.len()
+        {
+            return false;
+        }
+        if cameras.iter().zip(&self.cameras).any(|(c, o)| c.centre() != *o) {
+            return false;
+        }
+        let moved = |a: &[Point3<f64>], b: &mut dyn Iterator<Item = Point3<f64>>| {
+            a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+        };
+        let dc = moved(&self.centres, &mut shapes.iter().map(|s| s.centre));
+        let dm = moved(&self.markers, &mut markers.iter().copied());
+        dc + 2.0 * dm <= NEAR_MARGIN
+    }
+
+    fn rebuild(
+        &mut self,
+        vt: &VisibilityModel,
+        shapes: &[Shape],
+        markers: &[Point3<f64>],
+        bodies: &[usize],
+        cameras: &[Camera],
+    ) {
+        self.parts.clear();
+        for cam in cameras {
+            let centre = cam.centre();
+            for (p, &body) in markers.iter().zip(bodies) {
+                let len = (centre - p).norm();
+                // Only rays well away from the camera keep the near end's motion under twice the
+                // marker's; any other keeps every part.
+                if len < 2.0 * vt.own_skip.max(0.05) {
+                    self.parts.push((0..shapes.len()).collect());
+                    continue;
+                }
+                let skipped = p + (centre - p) * (vt.own_skip / len);
+                let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
+                let near = (0..shapes.len()).filter(|&i| {
+                    let sh = &shapes[i];
+                    let reach = sh.bounding_radius() + vt.reach() + NEAR_MARGIN;
+                    rays[usize::from(sh.body == body)].distance_squared(&sh.centre) <= reach * reach
+                });
+                self.parts.push(near.collect());
+            }
+        }
+        self.centres = shapes.iter().map(|s| s.centre).collect();
+        self.markers = markers.to_vec();
+        self.cameras = cameras.iter().map(Camera::centre).collect();
+    }
 }
 
 /// Pose solvers kept for reuse: each owns a MuJoCo data block, whose allocation (and the page
@@ -173,12 +246,6 @@ impl Drop for PooledSolver<'_> {
     }
 }
 
-/// Residual cost and, when asked for, the Gauss–Newton normal equations H = JᵀJ, g = Jᵀe.
-struct Linearisation {
-    cost: f64,
-    normal: Option<(DMatrix<f64>, DVector<f64>)>,
-}
-
 impl PoseSolver {
     pub fn new(subject: &Subject) -> PoseSolver {
         let m = &subject.model;
@@ -196,13 +263,14 @@ impl PoseSolver {
                 (0..subject.nv).filter(|&d| ancestors[dof_body[d] as usize]).collect()
             })
             .collect();
+        let nv = subject.nv;
         PoseSolver {
             data: subject.data(),
-            jac: vec![0.0; 3 * subject.nv * subject.n_markers()],
-            tangent: vec![0.0; subject.nv],
-            point_jac: vec![0.0; 3 * subject.nv],
+            jac: vec![0.0; 3 * nv * subject.n_markers()],
+            tangent: vec![0.0; nv],
+            point_jac: vec![0.0; 3 * nv],
             limb_dof: {
-                let mut v = vec![false; subject.nv];
+                let mut v = vec![false; nv];
                 crate::limbs::limbs(subject)
                     .iter()
                     .flat_map(|l| l.dofs.iter())
@@ -210,6 +278,11 @@ impl PoseSolver {
                 v
             },
             chain,
+            h: vec![0.0; nv * nv],
+            g: vec![0.0; nv],
+            factor: vec![0.0; nv * nv],
+            step: vec![0.0; nv],
+            near: NearParts::default(),
         }
     }
 
@@ -218,8 +291,8 @@ impl PoseSolver {
         &self.chain[marker]
     }
 
-    /// Cost (and, if `want_normal`, the normal equations) at `qpos`; `None` when a marker
-    /// falls behind its camera.
+    /// Cost at `qpos` and, if `want_normal`, the normal equations in `h` (lower triangle) and
+    /// `g`; `None` when a marker falls behind its camera.
     #[allow(clippy::too_many_arguments)]
     fn linearise(
         &mut self,
@@ -230,24 +303,24 @@ impl PoseSolver {
         qpos: &[f64],
         cfg: &SolverConfig,
         want_normal: bool,
-    ) -> Option<Linearisation> {
-        let sigma = cfg.sigma_px;
+    ) -> Option<f64> {
         let nv = subject.nv;
         subject.set_pose(&mut self.data, qpos);
         if want_normal {
             subject.marker_jacobians(&mut self.data, &mut self.jac);
+            self.h.fill(0.0);
+            self.g.fill(0.0);
         }
         let markers = subject.markers(&self.data);
-        let inv = 1.0 / sigma;
+        let inv = 1.0 / cfg.sigma_px;
         let mut cost = 0.0;
-        let mut normal = want_normal.then(|| (DMatrix::zeros(nv, nv), DVector::zeros(nv)));
-        let mut row = [[0.0; 2]; 0].to_vec();
+        let mut row: Vec<[f64; 2]> = Vec::with_capacity(nv);
         for o in obs {
             let cam = &cameras[o.camera];
             let (uv, dp) = cam.project_with_jacobian(&markers[o.marker])?;
             let e = [(uv.x - o.z.x) * inv, (uv.y - o.z.y) * inv];
             cost += 0.5 * (e[0] * e[0] + e[1] * e[1]);
-            if let Some((h, g)) = normal.as_mut() {
+            if want_normal {
                 let block = &self.jac[o.marker * 3 * nv..(o.marker + 1) * 3 * nv];
                 let dofs = &self.chain[o.marker];
                 row.clear();
@@ -258,45 +331,45 @@ impl PoseSolver {
                         (dp[(1, 0)] * a + dp[(1, 1)] * b + dp[(1, 2)] * c) * inv,
                     ]);
                 }
-                let hs = h.as_mut_slice();
+                let h = &mut self.h[..nv * nv];
                 for (x, (&dx, rx)) in dofs.iter().zip(&row).enumerate() {
-                    g[dx] += rx[0] * e[0] + rx[1] * e[1];
+                    self.g[dx] += rx[0] * e[0] + rx[1] * e[1];
                     // Column dy of the column-major H, rows dx: the lower triangle.
                     for (&dy, ry) in dofs[..=x].iter().zip(&row[..=x]) {
-                        hs[dy * nv + dx] += rx[0] * ry[0] + rx[1] * ry[1];
+                        // SAFETY: chains hold dofs < nv (built from 0..nv), so dy·nv + dx < nv².
+                        unsafe { *h.get_unchecked_mut(dy * nv + dx) += rx[0] * ry[0] + rx[1] * ry[1] };
                     }
                 }
             }
         }
         if let Some(vt) = &cfg.visibility {
-            self.visibility_terms(subject, cameras, obs, &markers, vt, &mut cost, normal.as_mut());
-        }
-        if let Some((h, _)) = normal.as_mut() {
-            // Only the lower triangle was accumulated.
-            for x in 0..nv {
-                for y in 0..x {
-                    h[(y, x)] = h[(x, y)];
-                }
-            }
+            cost += self.visibility_terms(subject, cameras, obs, &markers, vt, want_normal);
         }
         if let Some(p) = prior {
             subject.difference(&p.mean, qpos, &mut self.tangent);
-            let delta = DVector::from_column_slice(&self.tangent);
-            let we = &p.sqrt_info * &delta;
-            cost += 0.5 * we.norm_squared();
-            if let Some((h, g)) = normal.as_mut() {
-                // d(x ⊖ mean)/d(dx) ≈ I: exact for hinges and the root position, first order
-                // for the root rotation, which is all Gauss–Newton needs.
-                *h += p.information();
-                *g += p.sqrt_info.tr_mul(&we);
+            // ½ δᵀ(WᵀW)δ, and its gradient (WᵀW)δ: d(x ⊖ mean)/d(dx) ≈ I, exact for hinges and
+            // the root position, first order for the root rotation, which is all Gauss–Newton
+            // needs.
+            let info = p.information().as_slice();
+            for (y, col) in info.chunks_exact(nv).enumerate() {
+                let grad: f64 = col.iter().zip(&self.tangent).map(|(a, d)| a * d).sum();
+                cost += 0.5 * grad * self.tangent[y];
+                if want_normal {
+                    self.g[y] += grad;
+                    self.h[y * nv + y..(y + 1) * nv]
+                        .iter_mut()
+                        .zip(&col[y..])
+                        .for_each(|(h, a)| *h += a);
+                }
             }
         }
-        Some(Linearisation { cost, normal })
+        Some(cost)
     }
 
-    /// Adds the visibility terms of [`SolverConfig::visibility`] to the cost and, if given, to the lower triangle of H and
-    /// to g (after `marker_jacobians`, which also ran `mj_comPos`). Each term f(x) of a
-    /// clearance x is linearised as a residual r with ½r² = f: g += f′ ∇x, H += (f′² / 2f) ∇x ∇xᵀ.
+    /// The visibility terms of [`SolverConfig::visibility`]: returns their cost and, with
+    /// `want_normal`, adds them to the lower triangle of `h` and to `g` (after
+    /// `marker_jacobians`, which also ran `mj_comPos`). Each term f(x) of a clearance x is
+    /// linearised as a residual r with ½r² = f: g += f′ ∇x, H += (f′² / 2f) ∇x ∇xᵀ.
     #[allow(clippy::too_many_arguments)]
     fn visibility_terms(
         &mut self,
@@ -305,31 +378,43 @@ impl PoseSolver {
         obs: &[Observation],
         markers: &[Point3<f64>],
         vt: &VisibilityModel,
-        cost: &mut f64,
-        mut normal: Option<&mut (DMatrix<f64>, DVector<f64>)>,
-    ) {
+        want_normal: bool,
+    ) -> f64 {
         let nv = subject.nv;
         let shapes = subject.shapes(&self.data);
         let mut row = vec![0.0; nv];
         let scale = 0.5 * vt.blur;
+        let mut cost = 0.0;
+        if !self.near.valid(&shapes, markers, cameras) {
+            self.near.rebuild(vt, &shapes, markers, &subject.marker_bodies, cameras);
+        }
+        let mut seen_by = vec![false; cameras.len() * markers.len()];
+        obs.iter()
+            .for_each(|o| seen_by[o.camera * markers.len() + o.marker] = true);
         for (c, cam) in cameras.iter().enumerate() {
             let centre = cam.centre();
             for (m, p) in markers.iter().enumerate() {
-                let seen = obs.iter().any(|o| o.camera == c && o.marker == m);
+                let seen = seen_by[c * markers.len() + m];
                 let body = subject.marker_bodies[m];
                 // Nothing near the ray (or no ray): v is constant, the term too.
                 let Some(Nearest {
                     witness: w,
                     part: i,
                     len,
-                }) = vt.nearest_part(&shapes, p, body, cam)
+                }) = vt.nearest_part_among(
+                    &shapes,
+                    self.near.parts[c * markers.len() + m].iter().copied(),
+                    p,
+                    body,
+                    cam,
+                )
                 else {
                     continue;
                 };
                 let x = w.clearance / scale;
                 let (phi, slope) = crate::visibility::normal_cdf_and_slope(x);
                 if phi <= vt.floor {
-                    *cost += if seen {
+                    cost += if seen {
                         -vt.floor.ln()
                     } else {
                         -(1.0 - vt.detect_prob * vt.floor).ln()
@@ -344,9 +429,8 @@ impl PoseSolver {
                     let q = 1.0 - vt.detect_prob * phi;
                     (-q.ln(), vt.detect_prob * dens / q)
                 };
-                *cost += f;
-                let Some((h, g)) = normal.as_deref_mut() else { continue };
-                if f <= 1e-12 {
+                cost += f;
+                if !want_normal || f <= 1e-12 {
                     continue;
                 }
                 let sh = &shapes[i];
@@ -376,27 +460,28 @@ impl PoseSolver {
                 let block = &self.jac[m * 3 * nv..(m + 1) * 3 * nv];
                 let qj = &self.point_jac;
                 for (d, r) in row.iter_mut().enumerate() {
-                    let dp = np.x * block[d] + np.y * block[nv + d] + np.z * block[2 * nv + d];
-                    let dq = n.x * qj[d] + n.y * qj[nv + d] + n.z * qj[2 * nv + d];
-                    *r = dp - dq;
+                    // Limbs only: see `limb_dof`.
+                    *r = if self.limb_dof[d] {
+                        let dp = np.x * block[d] + np.y * block[nv + d] + np.z * block[2 * nv + d];
+                        let dq = n.x * qj[d] + n.y * qj[nv + d] + n.z * qj[2 * nv + d];
+                        dp - dq
+                    } else {
+                        0.0
+                    };
                 }
-                // Limbs only: see `limb_dof`.
-                row.iter_mut()
-                    .zip(&self.limb_dof)
-                    .for_each(|(r, &l)| *r = if l { *r } else { 0.0 });
                 let curv = df * df / (2.0 * f);
-                let hs = h.as_mut_slice();
                 for x in 0..nv {
                     if row[x] == 0.0 {
                         continue;
                     }
-                    g[x] += df * row[x];
+                    self.g[x] += df * row[x];
                     for y in 0..=x {
-                        hs[y * nv + x] += curv * row[x] * row[y];
+                        self.h[y * nv + x] += curv * row[x] * row[y];
                     }
                 }
             }
         }
+        cost
     }
 
     /// Minimises the whitened reprojection error of `obs` (plus the prior) from `start`.
@@ -412,7 +497,7 @@ impl PoseSolver {
         cfg: &SolverConfig,
     ) -> Solution {
         let mut x = start.to_vec();
-        let Some(lin) = self.linearise(subject, cameras, obs, prior, &x, cfg, false) else {
+        let Some(mut cost) = self.linearise(subject, cameras, obs, prior, &x, cfg, false) else {
             return Solution {
                 qpos: x,
                 cost: f64::INFINITY,
@@ -420,7 +505,6 @@ impl PoseSolver {
                 information: None,
             };
         };
-        let mut cost = lin.cost;
         if obs.is_empty() && prior.is_none() {
             return Solution {
                 qpos: x,
@@ -429,52 +513,54 @@ impl PoseSolver {
                 information: None,
             };
         }
-        let mut information = None;
+        let nv = subject.nv;
+        let mut linearised = false;
         let mut lambda = 1e-3;
         let mut it = 0;
         let mut trial = vec![0.0; x.len()];
+        let mut held = vec![false; nv];
         while it < cfg.max_iterations {
             it += 1;
-            let Some(Linearisation {
-                normal: Some((h, g)), ..
-            }) = self.linearise(subject, cameras, obs, prior, &x, cfg, true)
-            else {
+            if self.linearise(subject, cameras, obs, prior, &x, cfg, true).is_none() {
                 break;
-            };
+            }
+            linearised = true;
             // Joints at a limit that the gradient pushes further out are held there for this
             // step (an active set): projecting a full step back onto the limit instead makes LM
             // zig-zag and crawl.
-            let mut held = vec![false; x.len()];
             for j in &subject.joints {
-                let (q, gd) = (x[j.qpos], g[j.dof]);
+                let (q, gd) = (x[j.qpos], self.g[j.dof]);
                 held[j.dof] = (q <= j.range[0] + 1e-9 && gd > 0.0) || (q >= j.range[1] - 1e-9 && gd < 0.0);
             }
             let mut improved = false;
-            for _ in 0..8 {
-                let mut a = h.clone();
-                for d in 0..a.nrows() {
-                    a[(d, d)] += lambda * (h[(d, d)] + 1e-6);
+            for _ in 0..=cfg.max_rejections {
+                // (H + λ diag(H)) δ = −g over the free dofs; a held dof's row and column are
+                // the identity's, so its step is 0.
+                self.factor.copy_from_slice(&self.h);
+                for (d, &held) in held.iter().enumerate() {
+                    if held {
+                        (0..nv).for_each(|i| self.factor[d * nv + i] = 0.0);
+                        (0..d).for_each(|j| self.factor[j * nv + d] = 0.0);
+                        self.factor[d * nv + d] = 1.0;
+                        self.step[d] = 0.0;
+                    } else {
+                        self.factor[d * nv + d] += lambda * (self.h[d * nv + d] + 1e-6);
+                        self.step[d] = -self.g[d];
+                    }
                 }
-                let mut g = g.clone();
-                for (d, _) in held.iter().enumerate().filter(|(_, &h)| h) {
-                    a.row_mut(d).fill(0.0);
-                    a.column_mut(d).fill(0.0);
-                    a[(d, d)] = 1.0;
-                    g[d] = 0.0;
-                }
-                let Some(chol) = a.cholesky() else {
+                if !crate::spd::cholesky_in_place(&mut self.factor, nv) {
                     lambda *= 10.0;
                     continue;
-                };
-                let step = -chol.solve(&g);
+                }
+                crate::spd::cholesky_solve(&self.factor, nv, &mut self.step);
                 trial.copy_from_slice(&x);
-                subject.integrate(&mut trial, step.as_slice());
+                subject.integrate(&mut trial, &self.step);
                 subject.clamp_to_limits(&mut trial);
                 let new_cost = self
                     .linearise(subject, cameras, obs, prior, &trial, cfg, false)
-                    .map_or(f64::INFINITY, |l| l.cost);
+                    .unwrap_or(f64::INFINITY);
                 if new_cost < cost {
-                    let small = step.amax() < cfg.step_tolerance;
+                    let small = self.step.iter().all(|s| s.abs() < cfg.step_tolerance);
                     let flat = cost - new_cost < cfg.cost_tolerance * cost.max(1e-12);
                     x.copy_from_slice(&trial);
                     cost = new_cost;
@@ -482,9 +568,13 @@ impl PoseSolver {
                     improved = !(small || flat);
                     break;
                 }
+                // A rejected step too small to count ends the solve: more damping only
+                // shortens it, and an accepted shorter step would end it anyway.
+                if self.step.iter().all(|s| s.abs() < cfg.step_tolerance) {
+                    break;
+                }
                 lambda *= 4.0;
             }
-            information = Some(h);
             if !improved {
                 break;
             }
@@ -493,11 +583,20 @@ impl PoseSolver {
             qpos: x,
             cost,
             iterations: it,
-            information,
+            information: linearised.then(|| self.information(nv)),
         }
     }
-}
 
+    /// The full symmetric H from its lower triangle (the information at the last
+    /// linearisation).
+    fn information(&self, nv: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(
+            nv,
+            nv,
+            |i, j| if i >= j { self.h[j * nv + i] } else { self.h[i * nv + j] },
+        )
+    }
+}
 /// World marker positions at a pose (convenience for callers that hold a solver).
 pub fn markers_at(subject: &Subject, data: &mut Data, qpos: &[f64]) -> Vec<Point3<f64>> {
     subject.set_pose(data, qpos);
@@ -592,14 +691,14 @@ mod tests {
                     })
                 })
                 .collect();
-            let lin = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
+            let cost = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
+            let g = solver.g.clone();
             let plain = SolverConfig::default();
             let reproj = solver
                 .linearise(&s, &rig.cameras, &obs, None, &q, &plain, true)
                 .unwrap();
-            assert!(lin.cost > reproj.cost, "no visibility term is active");
-            let (_, g) = lin.normal.unwrap();
-            let (_, g_plain) = reproj.normal.unwrap();
+            assert!(cost > reproj, "no visibility term is active");
+            let g_plain = solver.g.clone();
             let h = 1e-6;
             for dof in 0..s.nv {
                 // The terms move the limbs only: the root's and trunk's gradient is reprojection's.
@@ -612,20 +711,14 @@ mod tests {
                     dq[dof] = sign * h;
                     let mut x = q.clone();
                     s.integrate(&mut x, &dq);
-                    solver
-                        .linearise(&s, &rig.cameras, &obs, None, &x, &cfg, false)
-                        .unwrap()
-                        .cost
+                    solver.linearise(&s, &rig.cameras, &obs, None, &x, &cfg, false).unwrap()
                 };
                 let fd = (at(1.0, &mut solver) - at(-1.0, &mut solver)) / (2.0 * h);
                 let err = (fd - g[dof]).abs() / (1.0 + g[dof].abs());
                 // A step that moves the nearest part past another one makes the cost kinked
                 // there; such dofs are rare and skipped, the rest must agree closely.
                 let kinked = {
-                    let c0 = solver
-                        .linearise(&s, &rig.cameras, &obs, None, &q, &cfg, false)
-                        .unwrap()
-                        .cost;
+                    let c0 = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, false).unwrap();
                     let second = (at(1.0, &mut solver) + at(-1.0, &mut solver) - 2.0 * c0) / (h * h);
                     second.abs() > 1e7
                 };
@@ -638,6 +731,56 @@ mod tests {
         let limb = solver.limb_dof.iter().filter(|&&l| l).count();
         assert!(checked > 12 * limb * 9 / 10, "only {checked} dofs checked");
         assert!(worst < 1e-4, "worst relative gradient error {worst}");
+    }
+
+    /// The visibility terms of a solver that listed the parts near each ray at an earlier,
+    /// nearby pose (or a far one) are bit for bit those of a fresh solver, which tests every
+    /// part; checked to fail when the lists are never rebuilt.
+    #[test]
+    fn near_part_lists_change_no_visibility_term() {
+        let s = Subject::humanoid("paper15").unwrap();
+        let rig = Rig::ring(3, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
+        let cfg = SolverConfig {
+            visibility: Some(VisibilityModel::default()),
+            ..Default::default()
+        };
+        let mut reused = PoseSolver::new(&s);
+        let mut r = rng(17);
+        let (mut kept, mut rebuilt) = (0, 0);
+        for _ in 0..10 {
+            let base = random_pose(&s, &mut r);
+            for step in [0.0, 0.005, 0.02, 0.3] {
+                let mut q = base.clone();
+                let dq: Vec<f64> = (0..s.nv).map(|_| (r() - 0.5) * 2.0 * step).collect();
+                s.integrate(&mut q, &dq);
+                s.clamp_to_limits(&mut q);
+                let ms = markers_at(&s, &mut reused.data, &q);
+                let obs: Vec<Observation> = (0..3)
+                    .flat_map(|c| ms.iter().enumerate().map(move |(m, p)| (c, m, *p)))
+                    .filter(|&(c, m, _)| (m + c) % 3 != 0)
+                    .filter_map(|(c, m, p)| {
+                        rig.cameras[c].project(&p).map(|z| Observation {
+                            marker: m,
+                            camera: c,
+                            z: z + nalgebra::Vector2::new(0.5, 0.5),
+                        })
+                    })
+                    .collect();
+                let before = reused.near.centres.clone();
+                let cost = reused.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
+                if reused.near.centres == before {
+                    kept += 1;
+                } else {
+                    rebuilt += 1;
+                }
+                let mut fresh = PoseSolver::new(&s);
+                let expect = fresh.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
+                assert_eq!(cost.to_bits(), expect.to_bits());
+                assert_eq!(reused.g, fresh.g);
+                assert_eq!(reused.h, fresh.h);
+            }
+        }
+        assert!(kept >= 10 && rebuilt >= 10, "kept {kept}, rebuilt {rebuilt}");
     }
 
     /// A marker that the association sees but the start pose hides behind a part swung in
@@ -773,11 +916,20 @@ mod tests {
     }
 
     #[test]
-    fn a_diagonal_prior_has_the_information_of_its_square_root() {
+    fn a_prior_has_the_inverse_covariance_as_information() {
         let p = Prior::diagonal(vec![0.0; 4], &[0.5, 2.0, f64::INFINITY, 0.1]);
-        assert_eq!(p.information(), &p.sqrt_info.tr_mul(&p.sqrt_info));
         assert_eq!(p.information()[(0, 0)], 4.0);
         assert_eq!(p.information()[(2, 2)], 0.0);
+        assert!((p.cost(&[1.0, 2.0, 5.0, 0.1]) - 0.5 * (4.0 + 1.0 + 1.0)).abs() < 1e-12);
+        let b = DMatrix::from_fn(3, 3, |i, j| ((i * 3 + j) as f64).sin());
+        let cov = &b * b.transpose() + DMatrix::identity(3, 3) * 0.1;
+        let p = Prior::from_covariance(vec![0.0; 3], &cov).unwrap();
+        assert!((p.information() * &cov - DMatrix::identity(3, 3)).amax() < 1e-10);
+        // ½ δᵀ P⁻¹ δ against a direct solve.
+        let d = DVector::from_vec(vec![0.3, -1.0, 0.5]);
+        let direct = 0.5 * d.dot(&cov.clone().lu().solve(&d).unwrap());
+        assert!((p.cost(d.as_slice()) - direct).abs() < 1e-10);
+        assert!(Prior::from_covariance(vec![0.0; 3], &(-cov)).is_none());
     }
 
     /// A pooled solver, whatever it solved before, gives bit for bit what a fresh one gives:

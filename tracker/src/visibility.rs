@@ -9,7 +9,7 @@
 //! body part is ignored for the first few centimetres of the ray, so the skin a marker sits on
 //! does not hide it while the far side of the same limb still can.
 use crate::camera::Camera;
-use crate::shapes::{Shape, Witness};
+use crate::shapes::{Segment, Shape, Witness};
 use nalgebra::Point3;
 
 /// See [`VisibilityModel::nearest_part`].
@@ -107,12 +107,14 @@ impl VisibilityModel {
         let dir = d / len;
         let skipped = p + dir * self.own_skip;
         let scale = (0.25 * self.blur * self.blur + sd * sd).sqrt();
+        let rays = [Segment::new(p, &c), Segment::new(&skipped, &c)];
         let mut v = 1.0f64;
         for s in shapes {
-            let start = if s.body == body { &skipped } else { p };
+            let own = s.body == body;
+            let start = if own { &skipped } else { p };
             // Bounding-sphere cull: beyond 4 s the part cannot dim the marker (Φ(4) ≈ 1).
-            let far = crate::shapes::point_segment_distance(&s.centre, start, &c) > s.bounding_radius() + 4.0 * scale;
-            if far {
+            let reach = s.bounding_radius() + 4.0 * scale;
+            if rays[usize::from(own)].distance_squared(&s.centre) > reach * reach {
                 continue;
             }
             v = v.min(normal_cdf(s.clearance(start, &c) / scale));
@@ -130,6 +132,20 @@ impl VisibilityModel {
     /// camera, or nearer the camera than `own_skip`). For the solver's visibility terms: the
     /// same model as [`VisibilityModel::visibility`], with where its edge is attained.
     pub fn nearest_part(&self, shapes: &[Shape], p: &Point3<f64>, body: usize, camera: &Camera) -> Option<Nearest> {
+        self.nearest_part_among(shapes, 0..shapes.len(), p, body, camera)
+    }
+
+    /// [`VisibilityModel::nearest_part`] over the parts `among` only (indices into `shapes`):
+    /// the same answer whenever the parts left out are farther than [`VisibilityModel::reach`]
+    /// from the ray.
+    pub fn nearest_part_among(
+        &self,
+        shapes: &[Shape],
+        among: impl IntoIterator<Item = usize>,
+        p: &Point3<f64>,
+        body: usize,
+        camera: &Camera,
+    ) -> Option<Nearest> {
         match camera.project(p) {
             Some(uv) if camera.in_image(&uv) => {}
             _ => return None,
@@ -140,11 +156,15 @@ impl VisibilityModel {
             return None;
         }
         let skipped = p + (centre - p) * (self.own_skip / len);
+        let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
         let mut best: Option<(Witness, usize)> = None;
-        for (i, sh) in shapes.iter().enumerate() {
-            let start = if sh.body == body { &skipped } else { p };
-            let reach = best.map_or(2.0 * self.blur, |(w, _)| w.clearance);
-            if crate::shapes::point_segment_distance(&sh.centre, start, &centre) > sh.bounding_radius() + reach {
+        for i in among {
+            let sh = &shapes[i];
+            let own = sh.body == body;
+            let start = if own { &skipped } else { p };
+            let reach = best.map_or(self.reach(), |(w, _)| w.clearance);
+            let cull = sh.bounding_radius() + reach;
+            if cull < 0.0 || rays[usize::from(own)].distance_squared(&sh.centre) > cull * cull {
                 continue;
             }
             let w = sh.witness(start, &centre);
@@ -153,6 +173,12 @@ impl VisibilityModel {
             }
         }
         best.map(|(witness, part)| Nearest { witness, part, len })
+    }
+
+    /// The clearance (m) beyond which [`VisibilityModel::nearest_part`] ignores a part: two
+    /// blur widths, four edge scales, where Φ(4) ≈ 1.
+    pub fn reach(&self) -> f64 {
+        2.0 * self.blur
     }
 
     /// P_D = λ_D · v.
