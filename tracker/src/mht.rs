@@ -607,39 +607,33 @@ impl Tracker {
 
     /// Every retained hypothesis extended by its J best associations (and the best one by a
     /// wide-gate re-association; J = 1 is the single-hypothesis tracker: one association per
-    /// frame, nothing else), then the leaders' second solve ([`Tracker::solve_again`]). The
-    /// candidates come back in a fixed order, whatever the thread count.
+    /// frame, nothing else), then the leaders' second solve ([`Tracker::solve_again`]).
+    /// Proposals, then every candidate's solve, run in parallel; the candidates come back in a
+    /// fixed order, whatever the thread count.
     fn extend_all(&mut self, prev: &[Node], frame: &[Vec<Point2<f64>>]) -> Vec<Candidate> {
-        // Each hypothesis proposes and then solves its own candidates, nested, so a worker
-        // that finishes early takes on another hypothesis' solves rather than wait for every
-        // proposal. Collected in hypothesis order, whatever the thread count.
-        type Solved = Vec<(Candidate, StageTimes)>;
-        let (proposals, nested): (Vec<(Option<Proposal>, StageTimes)>, Vec<Solved>) = prev
+        let proposals: Vec<(Option<Proposal>, StageTimes)> = prev
             .par_iter()
             .enumerate()
-            .map(|(i, n)| {
-                let (p, t) = self.propose(&mut self.pool.get(&self.subject), i, n, frame);
-                let solved = p.as_ref().map_or_else(Vec::new, |p| {
-                    self.jobs_of(p)
-                        .into_par_iter()
-                        .map_init(
-                            || self.pool.get(&self.subject),
-                            |solver, job| self.solve_job(solver, p, n, job, frame, None),
-                        )
-                        .collect()
-                });
-                ((p, t), solved)
-            })
-            .unzip();
-        let mut times = StageTimes::default();
+            .map_init(
+                || self.pool.get(&self.subject),
+                |solver, (i, n)| self.propose(solver, i, n, frame),
+            )
+            .collect();
         let mut jobs: Vec<(&Proposal, Option<usize>)> = Vec::new();
+        let mut times = StageTimes::default();
         for (p, t) in &proposals {
             times.add(t);
             if let Some(p) = p {
                 jobs.extend(self.jobs_of(p).into_iter().map(|j| (p, j)));
             }
         }
-        let mut solved: Solved = nested.into_iter().flatten().collect();
+        let mut solved: Vec<(Candidate, StageTimes)> = jobs
+            .par_iter()
+            .map_init(
+                || self.pool.get(&self.subject),
+                |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame, None),
+            )
+            .collect();
         if self.cfg.visibility_solve {
             self.solve_again(&mut solved, &jobs, prev, frame);
         }

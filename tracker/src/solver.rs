@@ -7,9 +7,8 @@
 //! likelihood alone), and the likelihood's visibility terms can join the cost
 //! ([`SolverConfig::visibility`], the tracker's second solve of its leading candidates).
 use crate::camera::Camera;
-use crate::shapes::{Segment, Shape};
 use crate::subject::{Data, Subject};
-use crate::visibility::{Nearest, VisibilityModel};
+use crate::visibility::{NearParts, Nearest, VisibilityModel};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
 
 /// One detection assigned to one marker in one camera.
@@ -122,81 +121,9 @@ pub struct PoseSolver {
     g: Vec<f64>,
     factor: Vec<f64>,
     step: Vec<f64>,
-    /// The parts near each ray, for the visibility terms.
-    near: NearParts,
-}
-
-/// Slack (m) of [`NearParts`]: how far the parts and markers may move in total before the
-/// lists are rebuilt.
-const NEAR_MARGIN: f64 = 0.05;
-
-/// Per camera and marker, the parts within the visibility's reach plus [`NEAR_MARGIN`] of
-/// the ray at some pose, with that pose's part centres, markers and camera centres. The
-/// distance from a part's centre to a ray moves by at most the centre's own motion plus the
-/// ray's near end's (under twice the marker's); so while those add up to no more than the
-/// margin, a part not listed is still beyond reach and the visibility terms, testing only
-/// the listed ones, give exactly the answer of testing all. The second solve barely moves
-/// the pose, so one list serves most of its evaluations.
-#[derive(Default)]
-struct NearParts {
-    parts: Vec<Vec<usize>>,
-    centres: Vec<Point3<f64>>,
-    markers: Vec<Point3<f64>>,
-    cameras: Vec<Point3<f64>>,
-}
-
-impl NearParts {
-    fn valid(&self, shapes: &[Shape], markers: &[Point3<f64>], cameras: &[Camera]) -> bool {
-        if self.centres.len() != shapes.len()
-            || self.markers.len() != markers.len()
-            || self.cameras.len() != cameras.len()
-        {
-            return false;
-        }
-        if cameras.iter().zip(&self.cameras).any(|(c, o)| c.centre() != *o) {
-            return false;
-        }
-        let moved = |a: &[Point3<f64>], b: &mut dyn Iterator<Item = Point3<f64>>| {
-            a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
-        };
-        let dc = moved(&self.centres, &mut shapes.iter().map(|s| s.centre));
-        let dm = moved(&self.markers, &mut markers.iter().copied());
-        dc + 2.0 * dm <= NEAR_MARGIN
-    }
-
-    fn rebuild(
-        &mut self,
-        vt: &VisibilityModel,
-        shapes: &[Shape],
-        markers: &[Point3<f64>],
-        bodies: &[usize],
-        cameras: &[Camera],
-    ) {
-        self.parts.clear();
-        for cam in cameras {
-            let centre = cam.centre();
-            for (p, &body) in markers.iter().zip(bodies) {
-                let len = (centre - p).norm();
-                // Only rays well away from the camera keep the near end's motion under twice the
-                // marker's; any other keeps every part.
-                if len < 2.0 * vt.own_skip.max(0.05) {
-                    self.parts.push((0..shapes.len()).collect());
-                    continue;
-                }
-                let skipped = p + (centre - p) * (vt.own_skip / len);
-                let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
-                let near = (0..shapes.len()).filter(|&i| {
-                    let sh = &shapes[i];
-                    let reach = sh.bounding_radius() + vt.reach() + NEAR_MARGIN;
-                    rays[usize::from(sh.body == body)].distance_squared(&sh.centre) <= reach * reach
-                });
-                self.parts.push(near.collect());
-            }
-        }
-        self.centres = shapes.iter().map(|s| s.centre).collect();
-        self.markers = markers.to_vec();
-        self.cameras = cameras.iter().map(Camera::centre).collect();
-    }
+    /// The parts near each ray at a recent pose, for the visibility terms and the tracker's
+    /// visibility.
+    pub near: NearParts,
 }
 
 /// Pose solvers kept for reuse: each owns a MuJoCo data block, whose allocation (and the page
@@ -385,9 +312,7 @@ impl PoseSolver {
         let mut row = vec![0.0; nv];
         let scale = 0.5 * vt.blur;
         let mut cost = 0.0;
-        if !self.near.valid(&shapes, markers, cameras) {
-            self.near.rebuild(vt, &shapes, markers, &subject.marker_bodies, cameras);
-        }
+        self.near.ensure(vt, &shapes, markers, &subject.marker_bodies, cameras);
         let mut seen_by = vec![false; cameras.len() * markers.len()];
         obs.iter()
             .for_each(|o| seen_by[o.camera * markers.len() + o.marker] = true);
@@ -401,13 +326,7 @@ impl PoseSolver {
                     witness: w,
                     part: i,
                     len,
-                }) = vt.nearest_part_among(
-                    &shapes,
-                    self.near.parts[c * markers.len() + m].iter().copied(),
-                    p,
-                    body,
-                    cam,
-                )
+                }) = vt.nearest_part_among(&shapes, self.near.parts(c, m).iter().copied(), p, body, cam)
                 else {
                     continue;
                 };
@@ -766,9 +685,9 @@ mod tests {
                         })
                     })
                     .collect();
-                let before = reused.near.centres.clone();
+                let before = reused.near.built_at().to_vec();
                 let cost = reused.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
-                if reused.near.centres == before {
+                if reused.near.built_at() == before {
                     kept += 1;
                 } else {
                     rebuilt += 1;

@@ -22,6 +22,100 @@ pub struct Nearest {
     pub len: f64,
 }
 
+/// Per camera and marker, the parts that come within `reach` of the ray at some pose
+/// ([`NearParts::ensure`]), with that pose's part centres, markers and camera centres. The
+/// distance from a part's centre to a ray moves by at most the centre's own motion plus the
+/// ray's near end's (under twice the marker's), so at a later pose the lists still hold every
+/// part within `reach` less those motions ([`NearParts::covers`]): a test that needs no
+/// farther, run over the listed parts only, gets exactly the answer of running over all. A
+/// solve's steps move the pose little, so one list serves most of its evaluations (across the
+/// tracker's candidates, rebuilding cost more than it saved).
+#[derive(Clone, Debug, Default)]
+pub struct NearParts {
+    parts: Vec<Vec<usize>>,
+    centres: Vec<Point3<f64>>,
+    markers: Vec<Point3<f64>>,
+    cameras: Vec<Point3<f64>>,
+    reach: f64,
+}
+
+impl NearParts {
+    /// Slack (m) beyond the visibility's own reach with which lists are built: how far the
+    /// parts and markers may move in total before they are rebuilt.
+    pub const MARGIN: f64 = 0.05;
+
+    /// Part centres at the pose the lists were built at.
+    pub fn built_at(&self) -> &[Point3<f64>] {
+        &self.centres
+    }
+
+    /// The parts listed near the ray from `marker` to `camera`.
+    pub fn parts(&self, camera: usize, marker: usize) -> &[usize] {
+        &self.parts[camera * self.markers.len() + marker]
+    }
+
+    /// The clearance (m) within which the lists hold every part at this pose (−∞ if they
+    /// were built for other parts, markers or cameras).
+    pub fn covers(&self, shapes: &[Shape], markers: &[Point3<f64>], cameras: &[Camera]) -> f64 {
+        let same = self.centres.len() == shapes.len()
+            && self.markers.len() == markers.len()
+            && self.cameras.len() == cameras.len()
+            && cameras.iter().zip(&self.cameras).all(|(c, o)| c.centre() == *o);
+        if !same {
+            return f64::NEG_INFINITY;
+        }
+        let moved = |a: &[Point3<f64>], b: &mut dyn Iterator<Item = Point3<f64>>| {
+            a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+        };
+        let dc = moved(&self.centres, &mut shapes.iter().map(|s| s.centre));
+        let dm = moved(&self.markers, &mut markers.iter().copied());
+        self.reach - dc - 2.0 * dm
+    }
+
+    /// Makes the lists hold every part within the model's reach at this pose, rebuilding
+    /// them (with [`NearParts::MARGIN`] to spare) if they do not; returns the clearance they
+    /// cover.
+    pub fn ensure(
+        &mut self,
+        vt: &VisibilityModel,
+        shapes: &[Shape],
+        markers: &[Point3<f64>],
+        bodies: &[usize],
+        cameras: &[Camera],
+    ) -> f64 {
+        let covered = self.covers(shapes, markers, cameras);
+        if covered >= vt.reach() {
+            return covered;
+        }
+        self.reach = vt.reach() + Self::MARGIN;
+        self.parts.clear();
+        for cam in cameras {
+            let centre = cam.centre();
+            for (p, &body) in markers.iter().zip(bodies) {
+                let len = (centre - p).norm();
+                // Only rays well away from the camera keep the near end's motion under twice
+                // the marker's; any other keeps every part.
+                if len < 2.0 * vt.own_skip.max(0.05) {
+                    self.parts.push((0..shapes.len()).collect());
+                    continue;
+                }
+                let skipped = p + (centre - p) * (vt.own_skip / len);
+                let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
+                let near = (0..shapes.len()).filter(|&i| {
+                    let sh = &shapes[i];
+                    let cull = sh.bounding_radius() + self.reach;
+                    rays[usize::from(sh.body == body)].distance_squared(&sh.centre) <= cull * cull
+                });
+                self.parts.push(near.collect());
+            }
+        }
+        self.centres = shapes.iter().map(|s| s.centre).collect();
+        self.markers = markers.to_vec();
+        self.cameras = cameras.iter().map(Camera::centre).collect();
+        self.reach
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisibilityModel {
     /// λ_D: probability that a fully visible marker is detected.
