@@ -121,9 +121,8 @@ pub struct PoseSolver {
     g: Vec<f64>,
     factor: Vec<f64>,
     step: Vec<f64>,
-    /// The parts near each ray at a recent pose, for the visibility terms and the tracker's
-    /// visibility.
-    pub near: NearParts,
+    /// The parts near each ray at a recent pose, for the visibility terms.
+    near: NearParts,
 }
 
 /// Pose solvers kept for reuse: each owns a MuJoCo data block, whose allocation (and the page

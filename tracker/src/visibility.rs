@@ -64,8 +64,10 @@ impl NearParts {
         if !same {
             return f64::NEG_INFINITY;
         }
+        // The largest motion; a NaN position counts as infinitely far.
         let moved = |a: &[Point3<f64>], b: &mut dyn Iterator<Item = Point3<f64>>| {
-            a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+            let far = |d: f64| if d.is_nan() { f64::INFINITY } else { d };
+            a.iter().zip(b).map(|(x, y)| far((x - y).norm())).fold(0.0, f64::max)
         };
         let dc = moved(&self.centres, &mut shapes.iter().map(|s| s.centre));
         let dm = moved(&self.markers, &mut markers.iter().copied());
