@@ -1,9 +1,10 @@
 //! The paper's own case (Ringer & Lasenby 2002): a toe marker, unseen in a camera, reappears
 //! right next to its ankle, which is occluded there. Labelling by proximity — all a single
 //! hypothesis can do — calls it the ankle; the MHT keeps the toe alternative, and once the
-//! next frame arrives its best path revises the earlier frame. That is the paper's MHT (pose
-//! update by reprojection alone); with the visibility solve (the default) the MHT's best is
-//! right at frame K already, and the test checks that too.
+//! next frame arrives its best path revises the earlier frame. The default MHT does exactly
+//! that here; the paper's MHT (pose update by reprojection alone) is right at frame K already
+//! (which of the two needs the revision has changed with small changes to the pose solver),
+//! and the test checks that it is right from K + 1 on.
 //!
 //! The sequence is the simulator's, so its occlusions are geometrically right: `scenes/paper.toml`,
 //! seed 40, 4 s, where at frame 80 the right toe reappears in camera 0 beside the occluded
@@ -119,7 +120,7 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         ..TrackerConfig::default()
     };
     let [sht_k, sht_next, sht_end] = track(&seq, sht, d);
-    // The paper's MHT (default I, J; were they I = J = 1, the assertions below would fail).
+    // The paper's MHT (default I, J, no visibility solve).
     let paper = TrackerConfig {
         visibility_solve: false,
         ..TrackerConfig::default()
@@ -139,10 +140,6 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         name(def_next),
         name(def_end)
     );
-    assert!(
-        def_next == rtoe && def_end == rtoe,
-        "the default MHT should label frame K's toe RTOE from frame K + 1 on"
-    );
     // The single-hypothesis tracker takes the nearest explanation, an ankle, and keeps it.
     let ankles = [
         names.iter().position(|m| m == "RANK"),
@@ -152,15 +149,19 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
         ankles.contains(&sht_k) && sht_end == sht_k,
         "the single-hypothesis tracker should call the toe an ankle and keep it"
     );
-    // The MHT's best at frame K calls it an ankle too, but one frame later its best path is
-    // right, and stays right.
+    // The default MHT's best at frame K calls it an ankle too, but one frame later its best
+    // path is right, and stays right.
     assert!(
-        ankles.contains(&mht_k),
+        ankles.contains(&def_k),
         "at frame K itself the toe should still look like an ankle"
     );
     assert_eq!(
-        mht_next, rtoe,
+        def_next, rtoe,
         "the best path at frame K + 1 should revise frame K to RTOE"
     );
-    assert_eq!(mht_end, rtoe, "the final best path should label frame K's toe RTOE");
+    assert_eq!(def_end, rtoe, "the final best path should label frame K's toe RTOE");
+    assert!(
+        mht_next == rtoe && mht_end == rtoe,
+        "the paper's MHT should label frame K's toe RTOE from frame K + 1 on"
+    );
 }
