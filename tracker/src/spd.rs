@@ -1,7 +1,7 @@
 //! Small dense symmetric positive-definite solves, in place on caller-owned column-major
 //! buffers: the pose solver factors a 30 × 30 normal matrix several times per solve, dozens of
-//! solves per frame, and a general-purpose factorisation that allocates each time cost a tenth
-//! of the tracker's time.
+//! solves per frame, and with these its LM loop allocates nothing (the factorisation itself is
+//! as fast as nalgebra's; the copies and allocations around it were the waste).
 
 /// Factors the n × n symmetric matrix whose lower triangle is in `a` (column-major) as L Lᵀ,
 /// writing L over that lower triangle; the strict upper triangle is neither read nor written.
