@@ -525,6 +525,7 @@ pub fn markers_at(subject: &Subject, data: &mut Data, qpos: &[f64]) -> Vec<Point
 mod tests {
     use super::*;
     use crate::rig::Rig;
+    use nalgebra::Vector2;
 
     fn rng(seed: u64) -> impl FnMut() -> f64 {
         let mut s = seed;
@@ -534,6 +535,29 @@ mod tests {
             s ^= s << 17;
             (s >> 11) as f64 / (1u64 << 53) as f64
         }
+    }
+
+    /// Each marker's projection in each camera (camera by camera) that `keep(camera, marker)`
+    /// admits and that lies in front of the camera, moved by `offset` px.
+    fn projected(
+        cameras: &[Camera],
+        markers: &[Point3<f64>],
+        keep: impl Fn(usize, usize) -> bool,
+        offset: Vector2<f64>,
+    ) -> Vec<Observation> {
+        let mut obs = Vec::new();
+        for (c, cam) in cameras.iter().enumerate() {
+            for (m, p) in markers.iter().enumerate().filter(|&(m, _)| keep(c, m)) {
+                if let Some(z) = cam.project(p) {
+                    obs.push(Observation {
+                        marker: m,
+                        camera: c,
+                        z: z + offset,
+                    });
+                }
+            }
+        }
+        obs
     }
 
     fn random_pose(subject: &Subject, r: &mut impl FnMut() -> f64) -> Vec<f64> {
@@ -595,20 +619,7 @@ mod tests {
             let q = random_pose(&s, &mut r);
             let ms = markers_at(&s, &mut solver.data, &q);
             // Every other marker seen (1 px off), the rest missed: both kinds of term.
-            let obs: Vec<Observation> = rig
-                .cameras
-                .iter()
-                .enumerate()
-                .flat_map(|(c, cam)| ms.iter().enumerate().map(move |(m, p)| (c, cam, m, p)))
-                .filter(|&(c, _, m, _)| (m + c) % 2 == 0)
-                .filter_map(|(c, cam, m, p)| {
-                    cam.project(p).map(|z| Observation {
-                        marker: m,
-                        camera: c,
-                        z: z + nalgebra::Vector2::new(1.0, -0.5),
-                    })
-                })
-                .collect();
+            let obs = projected(&rig.cameras, &ms, |c, m| (m + c) % 2 == 0, Vector2::new(1.0, -0.5));
             let cost = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
             let g = solver.g.clone();
             let plain = SolverConfig::default();
@@ -673,17 +684,7 @@ mod tests {
                 s.integrate(&mut q, &dq);
                 s.clamp_to_limits(&mut q);
                 let ms = markers_at(&s, &mut reused.data, &q);
-                let obs: Vec<Observation> = (0..3)
-                    .flat_map(|c| ms.iter().enumerate().map(move |(m, p)| (c, m, *p)))
-                    .filter(|&(c, m, _)| (m + c) % 3 != 0)
-                    .filter_map(|(c, m, p)| {
-                        rig.cameras[c].project(&p).map(|z| Observation {
-                            marker: m,
-                            camera: c,
-                            z: z + nalgebra::Vector2::new(0.5, 0.5),
-                        })
-                    })
-                    .collect();
+                let obs = projected(&rig.cameras, &ms, |c, m| (m + c) % 3 != 0, Vector2::new(0.5, 0.5));
                 let before = reused.near.built_at().to_vec();
                 let cost = reused.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
                 if reused.near.built_at() == before {
@@ -750,16 +751,8 @@ mod tests {
                 continue;
             }
             cases += 1;
-            let obs: Vec<Observation> = (0..s.n_markers())
-                .filter(|&m| m == target || (m < target && v(m, 0, &shapes, &ms) > 0.5))
-                .filter_map(|m| {
-                    rig.cameras[0].project(&ms[m]).map(|z| Observation {
-                        marker: m,
-                        camera: 0,
-                        z,
-                    })
-                })
-                .collect();
+            let seen = |_, m| m == target || (m < target && v(m, 0, &shapes, &ms) > 0.5);
+            let obs = projected(&rig.cameras, &ms, seen, Vector2::zeros());
             let cfg = SolverConfig {
                 visibility: Some(VisibilityModel::default()),
                 ..Default::default()
@@ -789,18 +782,7 @@ mod tests {
         for _ in 0..trials {
             let truth = random_pose(&s, &mut r);
             let ms = markers_at(&s, &mut solver.data, &truth);
-            let mut obs = Vec::new();
-            for (c, cam) in rig.cameras.iter().enumerate() {
-                for (m, p) in ms.iter().enumerate() {
-                    if let Some(z) = cam.project(p) {
-                        obs.push(Observation {
-                            marker: m,
-                            camera: c,
-                            z,
-                        });
-                    }
-                }
-            }
+            let obs = projected(&rig.cameras, &ms, |_, _| true, Vector2::zeros());
             // Perturb: 10 cm in position, 10° in heading, 10° in every joint.
             let mut start = truth.clone();
             let mut dq = vec![0.0; s.nv];
@@ -860,16 +842,7 @@ mod tests {
         let mut problem = |solver: &mut PoseSolver| {
             let truth = random_pose(&s, &mut r);
             let ms = markers_at(&s, &mut solver.data, &truth);
-            let obs: Vec<Observation> = (0..2)
-                .flat_map(|c| ms.iter().enumerate().map(move |(m, p)| (c, m, *p)))
-                .filter_map(|(c, m, p)| {
-                    rig.cameras[c].project(&p).map(|z| Observation {
-                        marker: m,
-                        camera: c,
-                        z,
-                    })
-                })
-                .collect();
+            let obs = projected(&rig.cameras, &ms, |_, _| true, Vector2::zeros());
             let start = random_pose(&s, &mut r);
             (obs, start)
         };

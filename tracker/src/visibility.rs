@@ -22,6 +22,44 @@ pub struct Nearest {
     pub len: f64,
 }
 
+/// The ray from a marker (on body `body`) to a camera centre, prepared for culling many
+/// parts: it starts at the marker for other parts and at `skipped`, `own_skip` along it, for
+/// the marker's own part.
+struct MarkerRay<'a> {
+    marker: &'a Point3<f64>,
+    skipped: Point3<f64>,
+    body: usize,
+    segments: [Segment; 2],
+}
+
+impl<'a> MarkerRay<'a> {
+    fn new(marker: &'a Point3<f64>, skipped: Point3<f64>, centre: &Point3<f64>, body: usize) -> Self {
+        let segments = [Segment::new(marker, centre), Segment::new(&skipped, centre)];
+        MarkerRay {
+            marker,
+            skipped,
+            body,
+            segments,
+        }
+    }
+
+    /// Where the ray starts for `shape`.
+    fn start(&self, shape: &Shape) -> &Point3<f64> {
+        if shape.body == self.body {
+            &self.skipped
+        } else {
+            self.marker
+        }
+    }
+
+    /// Whether `shape`'s bounding sphere lies farther than `reach` from the ray.
+    fn beyond(&self, shape: &Shape, reach: f64) -> bool {
+        let cull = shape.bounding_radius() + reach;
+        let segment = &self.segments[usize::from(shape.body == self.body)];
+        cull < 0.0 || segment.distance_squared(&shape.centre) > cull * cull
+    }
+}
+
 /// Per camera and marker, the parts that come within `reach` of the ray at some pose
 /// ([`NearParts::ensure`]), with that pose's part centres, markers and camera centres. The
 /// distance from a part's centre to a ray moves by at most the centre's own motion plus the
@@ -101,13 +139,8 @@ impl NearParts {
                     self.parts.push((0..shapes.len()).collect());
                     continue;
                 }
-                let skipped = p + (centre - p) * (vt.own_skip / len);
-                let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
-                let near = (0..shapes.len()).filter(|&i| {
-                    let sh = &shapes[i];
-                    let cull = sh.bounding_radius() + self.reach;
-                    rays[usize::from(sh.body == body)].distance_squared(&sh.centre) <= cull * cull
-                });
+                let ray = MarkerRay::new(p, p + (centre - p) * (vt.own_skip / len), &centre, body);
+                let near = (0..shapes.len()).filter(|&i| !ray.beyond(&shapes[i], self.reach));
                 self.parts.push(near.collect());
             }
         }
@@ -201,19 +234,15 @@ impl VisibilityModel {
             return 1.0;
         }
         let dir = d / len;
-        let skipped = p + dir * self.own_skip;
+        let ray = MarkerRay::new(p, p + dir * self.own_skip, &c, body);
         let scale = (0.25 * self.blur * self.blur + sd * sd).sqrt();
-        let rays = [Segment::new(p, &c), Segment::new(&skipped, &c)];
         let mut v = 1.0f64;
         for s in shapes {
-            let own = s.body == body;
-            let start = if own { &skipped } else { p };
             // Bounding-sphere cull: beyond 4 s the part cannot dim the marker (Φ(4) ≈ 1).
-            let reach = s.bounding_radius() + 4.0 * scale;
-            if rays[usize::from(own)].distance_squared(&s.centre) > reach * reach {
+            if ray.beyond(s, 4.0 * scale) {
                 continue;
             }
-            v = v.min(normal_cdf(s.clearance(start, &c) / scale));
+            v = v.min(normal_cdf(s.clearance(ray.start(s), &c) / scale));
             if v <= self.floor {
                 break;
             }
@@ -251,19 +280,15 @@ impl VisibilityModel {
         if len <= self.own_skip {
             return None;
         }
-        let skipped = p + (centre - p) * (self.own_skip / len);
-        let rays = [Segment::new(p, &centre), Segment::new(&skipped, &centre)];
+        let ray = MarkerRay::new(p, p + (centre - p) * (self.own_skip / len), &centre, body);
         let mut best: Option<(Witness, usize)> = None;
         for i in among {
             let sh = &shapes[i];
-            let own = sh.body == body;
-            let start = if own { &skipped } else { p };
             let reach = best.map_or(self.reach(), |(w, _)| w.clearance);
-            let cull = sh.bounding_radius() + reach;
-            if cull < 0.0 || rays[usize::from(own)].distance_squared(&sh.centre) > cull * cull {
+            if ray.beyond(sh, reach) {
                 continue;
             }
-            let w = sh.witness(start, &centre);
+            let w = sh.witness(ray.start(sh), &centre);
             if w.clearance < reach && best.is_none_or(|(b, _)| w.clearance < b.clearance) {
                 best = Some((w, i));
             }
