@@ -154,6 +154,13 @@ fn twins(subject: &Subject) -> Vec<usize> {
 }
 
 /// Heading of a pose about the vertical (rad), from its root quaternion (w, x, y, z at 3..7).
+/// Do two poses agree closely enough for equal associations to be one hypothesis (every
+/// joint and the root's rotation within [`MERGE_RAD`])? `dq` is scratch of length nv.
+fn poses_agree(s: &Subject, a: &[f64], b: &[f64], dq: &mut [f64]) -> bool {
+    s.difference(a, b, dq);
+    dq[3..].iter().all(|v| v.abs() < MERGE_RAD)
+}
+
 fn heading(q: &[f64]) -> f64 {
     2.0 * q[6].atan2(q[3])
 }
@@ -650,7 +657,9 @@ impl Tracker {
 
     /// The I best association candidates solved again from their poses with the likelihood's
     /// visibility terms ([`SolverConfig::visibility`]); each keeps the better-scoring pose. Only the
-    /// leaders, because they are the ones that can survive, and from their own poses, because
+    /// leaders, because they are the ones that can survive, less those that repeat a better
+    /// leader's association at an agreeing pose, because `select` merges them into it (seeds
+    /// 1–20 and 1–40 at 12.5 fps: no change in accuracy beyond noise); from their own poses, because
     /// from the prediction the extra terms can pull a whole body round (tried: at 12.5 fps a
     /// sequence turned to face backwards). Collected in candidate order, whatever the thread
     /// count.
@@ -663,7 +672,20 @@ impl Tracker {
     ) {
         let mut order: Vec<usize> = (0..solved.len()).filter(|&i| jobs[i].1.is_some()).collect();
         order.sort_by(|&a, &b| solved[b].0.log_prob.total_cmp(&solved[a].0.log_prob).then(a.cmp(&b)));
-        order.truncate(self.cfg.states);
+        let s = &self.subject;
+        let mut dq = vec![0.0; s.nv];
+        let mut kept: Vec<usize> = Vec::with_capacity(self.cfg.states);
+        for &i in order.iter().take(self.cfg.states) {
+            let c = &solved[i].0;
+            let merges = kept.iter().any(|&k| {
+                let o = &solved[k].0;
+                o.assoc == c.assoc && poses_agree(s, &o.qpos, &c.qpos, &mut dq)
+            });
+            if !merges {
+                kept.push(i);
+            }
+        }
+        let order = kept;
         let again: Vec<(usize, (Candidate, StageTimes))> = order
             .par_iter()
             .map_init(
@@ -976,8 +998,7 @@ impl Tracker {
             let same = seen.get(&c.assoc).and_then(|nodes| {
                 nodes.iter().copied().find(|&i| {
                     let q = out[i].qpos.as_deref().expect("kept nodes have a pose");
-                    s.difference(q, &c.qpos, &mut dq);
-                    dq[3..].iter().all(|v| v.abs() < MERGE_RAD)
+                    poses_agree(s, q, &c.qpos, &mut dq)
                 })
             });
             if let Some(i) = same {
