@@ -161,6 +161,14 @@ fn poses_agree(s: &Subject, a: &[f64], b: &[f64], dq: &mut [f64]) -> bool {
     dq[3..].iter().all(|v| v.abs() < MERGE_RAD)
 }
 
+/// The best-scoring candidate (the earlier rank among equals).
+fn best_candidate<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<&'a Candidate> {
+    cands.max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
+}
+
+/// The limb checks of a candidate, with the association and pose they were made at.
+type TopCheck = (Vec<CameraAssociation>, Vec<f64>, Vec<reacquire::LimbCheck>);
+
 fn heading(q: &[f64]) -> f64 {
     2.0 * q[6].atan2(q[3])
 }
@@ -188,6 +196,7 @@ enum Spread<'a> {
     },
 }
 
+#[derive(Clone)]
 struct Candidate {
     qpos: Vec<f64>,
     /// Posterior information (inverted into the node's covariance if the candidate survives).
@@ -614,10 +623,12 @@ impl Tracker {
 
     /// Every retained hypothesis extended by its J best associations (and the best one by a
     /// wide-gate re-association; J = 1 is the single-hypothesis tracker: one association per
-    /// frame, nothing else), then the leaders' second solve ([`Tracker::solve_again`]).
+    /// frame, nothing else), then the leaders' second solve ([`Tracker::solve_again`]) while the
+    /// best candidate's suspect limbs are re-acquired ([`Tracker::reacquire`]); with the limb
+    /// checks that were made.
     /// Proposals, then every candidate's solve, run in parallel; the candidates come back in a
     /// fixed order, whatever the thread count.
-    fn extend_all(&mut self, prev: &[Node], frame: &[Vec<Point2<f64>>]) -> Vec<Candidate> {
+    fn extend_all(&mut self, prev: &[Node], frame: &[Vec<Point2<f64>>]) -> (Vec<Candidate>, Option<TopCheck>) {
         let proposals: Vec<(Option<Proposal>, StageTimes)> = prev
             .par_iter()
             .enumerate()
@@ -641,18 +652,40 @@ impl Tracker {
                 |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame, None),
             )
             .collect();
-        if self.cfg.visibility_solve {
-            self.solve_again(&mut solved, &jobs, prev, frame);
-        }
-        let cands = solved
+        // Limbs the best candidate leaves suspect for a second frame are re-acquired, alongside
+        // the leaders' second solves (the best before its second solve stands for the best).
+        let top = (self.poor < 3 && self.cfg.hypotheses > 1)
+            .then(|| best_candidate(solved.iter().map(|(c, _)| c)).cloned())
+            .flatten();
+        let (_, reacquired) = rayon::join(
+            || {
+                if self.cfg.visibility_solve {
+                    self.solve_again(&mut solved, &jobs, prev, frame);
+                }
+            },
+            || {
+                top.map(|top| {
+                    let t = Instant::now();
+                    let checks = self.check_limbs(&mut self.pool.get(&self.subject), frame, &top.qpos, &top.assoc);
+                    let fresh = self.reacquire(frame, &top, &checks, prev);
+                    (fresh, (top.assoc, top.qpos, checks), t.elapsed().as_secs_f64())
+                })
+            },
+        );
+        let mut cands: Vec<Candidate> = solved
             .into_iter()
             .map(|(c, t)| {
                 times.add(&t);
                 c
             })
             .collect();
+        let top_check = reacquired.map(|(fresh, check, secs)| {
+            times.solving += secs;
+            cands.extend(fresh);
+            check
+        });
         self.times.add(&times);
-        cands
+        (cands, top_check)
     }
 
     /// The I best association candidates solved again from their poses with the likelihood's
@@ -851,10 +884,7 @@ impl Tracker {
         // solved from the A-pose turned round. A pose far from the A-pose often converges only
         // to the reading facing backwards (a symmetric marker set fits it nearly as well); the
         // twin gives the right one its chance, and the motion then tells them apart.
-        if let Some(best) = fresh
-            .iter()
-            .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
-        {
+        if let Some(best) = best_candidate(fresh.iter()) {
             let obs: Vec<Observation> = Self::observations(frame, &best.assoc)
                 .into_iter()
                 .map(|o| Observation {
@@ -902,36 +932,18 @@ impl Tracker {
         let k = self.history.len();
         let prev: Vec<Node> = self.history.last().cloned().unwrap_or_default();
         let tracking = prev.iter().any(|n| n.qpos.is_some());
-        let mut cands: Vec<Candidate> = Vec::new();
-        if tracking {
-            cands = self.extend_all(&prev, &frame);
-        }
+        let (mut cands, top_check) = if tracking {
+            self.extend_all(&prev, &frame)
+        } else {
+            (Vec::new(), None)
+        };
         let best_prev = prev
             .iter()
             .enumerate()
             .max_by(|a, b| a.1.log_prob.total_cmp(&b.1.log_prob))
             .map(|(i, n)| (i, n.log_prob));
-        // Limbs the best candidate leaves suspect for a second frame are re-acquired.
-        let mut top_check = None;
-        if tracking && self.poor < 3 && self.cfg.hypotheses > 1 {
-            if let Some(top) = cands
-                .iter()
-                .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
-            {
-                let mut solver = self.pool.get(&self.subject);
-                let t = Instant::now();
-                let checks = self.check_limbs(&mut solver, &frame, &top.qpos, &top.assoc);
-                let fresh = self.reacquire(&frame, top, &checks, &prev);
-                self.times.solving += t.elapsed().as_secs_f64();
-                top_check = Some((top.assoc.clone(), top.qpos.clone(), checks));
-                cands.extend(fresh);
-            }
-        }
         if tracking && self.partial >= 3 && self.poor < 3 {
-            if let Some(top) = cands
-                .iter()
-                .max_by(|a, b| a.log_prob.total_cmp(&b.log_prob).then(b.rank.cmp(&a.rank)))
-            {
+            if let Some(top) = best_candidate(cands.iter()) {
                 let base = top.parent.map_or(0.0, |p| prev[p].log_prob) - 10.0;
                 let fresh = self.refresh(&frame, top, base);
                 cands.extend(fresh);
@@ -1070,12 +1082,7 @@ impl Tracker {
     }
 
     /// Counts, per limb, the consecutive frames the best path left it suspect.
-    fn update_suspects(
-        &mut self,
-        best: &Node,
-        frame: &[Vec<Point2<f64>>],
-        top: Option<(Vec<CameraAssociation>, Vec<f64>, Vec<reacquire::LimbCheck>)>,
-    ) {
+    fn update_suspects(&mut self, best: &Node, frame: &[Vec<Point2<f64>>], top: Option<TopCheck>) {
         let Some(q) = best.qpos.as_deref() else {
             self.suspect.clear();
             return;
