@@ -124,6 +124,13 @@ pub struct PoseSolver {
     step: Vec<f64>,
     /// The parts near each ray at a recent pose, for the visibility terms.
     near: NearParts,
+    /// Scratch reused by every linearisation (markers, one observation's Jacobian rows, the
+    /// body's parts, one visibility term's gradient row, which camera saw which marker).
+    marker_buf: Vec<Point3<f64>>,
+    row_buf: Vec<[f64; 2]>,
+    shape_buf: Vec<crate::shapes::Shape>,
+    vis_row: Vec<f64>,
+    seen_by: Vec<bool>,
 }
 
 /// Pose solvers kept for reuse: each owns a MuJoCo data block, whose allocation (and the page
@@ -210,6 +217,11 @@ impl PoseSolver {
             factor: vec![0.0; nv * nv],
             step: vec![0.0; nv],
             near: NearParts::default(),
+            marker_buf: Vec::new(),
+            row_buf: Vec::with_capacity(nv),
+            shape_buf: Vec::new(),
+            vis_row: Vec::new(),
+            seen_by: Vec::new(),
         }
     }
 
@@ -238,10 +250,11 @@ impl PoseSolver {
             self.h.fill(0.0);
             self.g.fill(0.0);
         }
-        let markers = subject.markers(&self.data);
+        let mut markers = std::mem::take(&mut self.marker_buf);
+        subject.markers_into(&self.data, &mut markers);
         let inv = 1.0 / cfg.sigma_px;
         let mut cost = 0.0;
-        let mut row: Vec<[f64; 2]> = Vec::with_capacity(nv);
+        let row = &mut self.row_buf;
         for o in obs {
             let cam = &cameras[o.camera];
             let (uv, dp) = cam.project_with_jacobian(&markers[o.marker])?;
@@ -259,7 +272,7 @@ impl PoseSolver {
                     ]);
                 }
                 let h = &mut self.h[..nv * nv];
-                for (x, (&dx, rx)) in dofs.iter().zip(&row).enumerate() {
+                for (x, (&dx, rx)) in dofs.iter().zip(row.iter()).enumerate() {
                     self.g[dx] += rx[0] * e[0] + rx[1] * e[1];
                     // Column dy of the column-major H, rows dx: the lower triangle.
                     for (&dy, ry) in dofs[..=x].iter().zip(&row[..=x]) {
@@ -272,6 +285,7 @@ impl PoseSolver {
         if let Some(vt) = &cfg.visibility {
             cost += self.visibility_terms(subject, cameras, obs, &markers, vt, want_normal);
         }
+        self.marker_buf = markers;
         if let Some(p) = prior {
             subject.difference(&p.mean, qpos, &mut self.tangent);
             // ½ δᵀ(WᵀW)δ, and its gradient (WᵀW)δ: d(x ⊖ mean)/d(dx) ≈ I, exact for hinges and
@@ -308,12 +322,17 @@ impl PoseSolver {
         want_normal: bool,
     ) -> f64 {
         let nv = subject.nv;
-        let shapes = subject.shapes(&self.data);
-        let mut row = vec![0.0; nv];
+        let mut shapes = std::mem::take(&mut self.shape_buf);
+        subject.shapes_into(&self.data, &mut shapes);
+        let mut row = std::mem::take(&mut self.vis_row);
+        row.clear();
+        row.resize(nv, 0.0);
         let scale = 0.5 * vt.blur;
         let mut cost = 0.0;
         self.near.ensure(vt, &shapes, markers, &subject.marker_bodies, cameras);
-        let mut seen_by = vec![false; cameras.len() * markers.len()];
+        let seen_by = &mut self.seen_by;
+        seen_by.clear();
+        seen_by.resize(cameras.len() * markers.len(), false);
         obs.iter()
             .for_each(|o| seen_by[o.camera * markers.len() + o.marker] = true);
         for (c, cam) in cameras.iter().enumerate() {
@@ -400,6 +419,8 @@ impl PoseSolver {
                 }
             }
         }
+        self.shape_buf = shapes;
+        self.vis_row = row;
         cost
     }
 
@@ -415,8 +436,19 @@ impl PoseSolver {
         start: &[f64],
         cfg: &SolverConfig,
     ) -> Solution {
-        let mut x = start.to_vec();
-        let Some(mut cost) = self.linearise(subject, cameras, obs, prior, &x, cfg, false) else {
+        let x = start.to_vec();
+        // Nothing to solve: the start's cost only.
+        if (obs.is_empty() && prior.is_none()) || cfg.max_iterations == 0 {
+            let cost = self.linearise(subject, cameras, obs, prior, &x, cfg, false);
+            return Solution {
+                qpos: x,
+                cost: cost.unwrap_or(f64::INFINITY),
+                iterations: 0,
+                information: None,
+            };
+        }
+        // The first iteration's normal equations come with the start's cost.
+        let Some(cost) = self.linearise(subject, cameras, obs, prior, &x, cfg, true) else {
             return Solution {
                 qpos: x,
                 cost: f64::INFINITY,
@@ -424,16 +456,23 @@ impl PoseSolver {
                 information: None,
             };
         };
-        if obs.is_empty() && prior.is_none() {
-            return Solution {
-                qpos: x,
-                cost,
-                iterations: 0,
-                information: None,
-            };
-        }
+        self.iterate(subject, cameras, obs, prior, x, cost, cfg)
+    }
+
+    /// The LM iterations of [`PoseSolver::solve`] from `x`, whose cost is `cost` and whose
+    /// normal equations are in `h` and `g`.
+    #[allow(clippy::too_many_arguments)]
+    fn iterate(
+        &mut self,
+        subject: &Subject,
+        cameras: &[Camera],
+        obs: &[Observation],
+        prior: Option<&Prior>,
+        mut x: Vec<f64>,
+        mut cost: f64,
+        cfg: &SolverConfig,
+    ) -> Solution {
         let nv = subject.nv;
-        let mut linearised = false;
         let mut lambda = 1e-3;
         let mut it = 0;
         let mut trial = vec![0.0; x.len()];
@@ -442,10 +481,9 @@ impl PoseSolver {
         let mut last_gain: Option<f64> = None;
         while it < cfg.max_iterations {
             it += 1;
-            if self.linearise(subject, cameras, obs, prior, &x, cfg, true).is_none() {
+            if it > 1 && self.linearise(subject, cameras, obs, prior, &x, cfg, true).is_none() {
                 break;
             }
-            linearised = true;
             // Joints at a limit that the gradient pushes further out are held there for this
             // step (an active set): projecting a full step back onto the limit instead makes LM
             // zig-zag and crawl.
@@ -517,7 +555,7 @@ impl PoseSolver {
             qpos: x,
             cost,
             iterations: it,
-            information: linearised.then(|| self.information(nv)),
+            information: Some(self.information(nv)),
         }
     }
 

@@ -175,8 +175,16 @@ impl Subject {
 
     /// World positions of the markers, after [`Subject::set_pose`].
     pub fn markers(&self, data: &Data) -> Vec<Point3<f64>> {
+        let mut out = Vec::with_capacity(self.marker_sites.len());
+        self.markers_into(data, &mut out);
+        out
+    }
+
+    /// [`Subject::markers`] into a caller's buffer (the pose solver's hot path).
+    pub fn markers_into(&self, data: &Data, out: &mut Vec<Point3<f64>>) {
         let xs = data.site_xpos();
-        self.marker_sites.iter().map(|&s| Point3::from(xs[s])).collect()
+        out.clear();
+        out.extend(self.marker_sites.iter().map(|&s| Point3::from(xs[s])));
     }
 
     /// Translational Jacobians of every marker with respect to the tangent of qpos, after
@@ -215,16 +223,21 @@ impl Subject {
 
     /// World placement of every body shape, after [`Subject::set_pose`].
     pub fn shapes(&self, data: &Data) -> Vec<Shape> {
+        let mut out = Vec::with_capacity(self.geoms.len());
+        self.shapes_into(data, &mut out);
+        out
+    }
+
+    /// [`Subject::shapes`] into a caller's buffer (the pose solver's hot path).
+    pub fn shapes_into(&self, data: &Data, out: &mut Vec<Shape>) {
         let (pos, mat) = (data.geom_xpos(), data.geom_xmat());
-        self.geoms
-            .iter()
-            .map(|&(g, body, kind)| Shape {
-                kind,
-                body,
-                centre: Point3::from(pos[g]),
-                rotation: Matrix3::from_row_slice(&mat[g]),
-            })
-            .collect()
+        out.clear();
+        out.extend(self.geoms.iter().map(|&(g, body, kind)| Shape {
+            kind,
+            body,
+            centre: Point3::from(pos[g]),
+            rotation: Matrix3::from_row_slice(&mat[g]),
+        }));
     }
 
     /// A copy whose body differs from this one, as a real subject differs from the model a
