@@ -566,7 +566,7 @@ impl Tracker {
             s.difference(&pr.mean, &q, &mut d);
             let prior_cost = if prior.is_some() { pr.cost(&d) } else { 0.0 };
             let lp = node.log_prob + self.log_likelihood(solver, &q, frame, &assoc) - prior_cost;
-            let info = self.posterior(information.as_ref(), pred_cov);
+            let info = self.posterior(information, pred_cov);
             times.solving += t.elapsed().as_secs_f64();
             // The correction is not motion: the path keeps its velocity.
             let cand = Candidate {
@@ -597,7 +597,7 @@ impl Tracker {
             s.difference(&pr.mean, &sol.qpos, &mut d);
             lp -= pr.cost(&d);
         }
-        let info = self.posterior(sol.information.as_ref(), pred_cov);
+        let info = self.posterior(sol.information, pred_cov);
         let mut v = vec![0.0; s.nv];
         s.difference(last, &sol.qpos, &mut v);
         self.hold_unseen_limbs(a, &mut v);
@@ -667,7 +667,12 @@ impl Tracker {
                 top.map(|top| {
                     let t = Instant::now();
                     let checks = self.check_limbs(&mut self.pool.get(&self.subject), frame, &top.qpos, &top.assoc);
-                    let fresh = self.reacquire(frame, &top, &checks, prev);
+                    // The parent's motion prior, as its proposal built it.
+                    let motion = top
+                        .parent
+                        .and_then(|i| proposals[i].0.as_ref())
+                        .map(|p| p.prior.clone().unwrap_or_else(|| self.motion_prior(&p.pred, &p.p_pred)));
+                    let fresh = motion.map_or_else(Vec::new, |m| self.reacquire(frame, &top, &checks, prev, &m));
                     (fresh, (top.assoc, top.qpos, checks), t.elapsed().as_secs_f64())
                 })
             },
@@ -765,9 +770,9 @@ impl Tracker {
     /// Posterior information from the solver's (plus the predicted covariance's information
     /// when the prior was not part of the solve), with a floor of 0.01 (10 m / 10 rad) so a
     /// dof no detection constrains stays finite. Only survivors invert it, when they propose.
-    fn posterior(&self, information: Option<&DMatrix<f64>>, pred: Option<&DMatrix<f64>>) -> DMatrix<f64> {
+    fn posterior(&self, information: Option<DMatrix<f64>>, pred: Option<&DMatrix<f64>>) -> DMatrix<f64> {
         let nv = self.subject.nv;
-        let mut h = information.cloned().unwrap_or_else(|| DMatrix::zeros(nv, nv));
+        let mut h = information.unwrap_or_else(|| DMatrix::zeros(nv, nv));
         if let Some(p) = pred.and_then(|p| p.clone().try_inverse()) {
             h += p;
         }
@@ -832,7 +837,7 @@ impl Tracker {
         let prior = Prior::diagonal(seed.clone(), std);
         let (q, assoc, information) = self.refine(solver, frame, seed, &prior, &WIDE, Spread::Isotropic);
         let ll = self.log_likelihood(solver, &q, frame, &assoc);
-        let info = self.posterior(information.as_ref(), None);
+        let info = self.posterior(information, None);
         Candidate {
             qpos: q,
             info,

@@ -108,13 +108,15 @@ impl Tracker {
     }
 
     /// Re-acquisition candidates for the limbs that `top` leaves suspect and that were
-    /// already suspect on the previous frame's best path.
+    /// already suspect on the previous frame's best path; `motion` is the motion prior of
+    /// `top`'s parent.
     pub(super) fn reacquire(
         &self,
         frame: &[Vec<Point2<f64>>],
         top: &Candidate,
         checks: &[LimbCheck],
         prev: &[Node],
+        motion: &Prior,
     ) -> Vec<Candidate> {
         let s = &self.subject;
         let (Some(parent), Some(pred)) = (top.parent, top.predicted.as_ref()) else {
@@ -144,8 +146,6 @@ impl Tracker {
         if jobs.is_empty() {
             return Vec::new();
         }
-        // The parent's motion prior, as `propose` built it.
-        let motion = self.motion_prior(pred, &self.predicted_covariance(&prev[parent]));
         let a_pose = s.a_pose(0.0, 0.0, 0.0);
         jobs.par_iter()
             .enumerate()
@@ -193,7 +193,7 @@ impl Tracker {
                     s.difference(last, &q, &mut v);
                     limb.dofs.iter().for_each(|&k| v[k] = 0.0);
                     Candidate {
-                        info: self.posterior(information.as_ref(), None),
+                        info: self.posterior(information, None),
                         velocity: Some(v),
                         assoc,
                         log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
