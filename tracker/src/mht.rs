@@ -153,7 +153,6 @@ fn twins(subject: &Subject) -> Vec<usize> {
     crate::assign::solve(&costs).map_or_else(|| (0..n).collect(), |s| s.assignment.row_to_col)
 }
 
-/// Heading of a pose about the vertical (rad), from its root quaternion (w, x, y, z at 3..7).
 /// Do two poses agree closely enough for equal associations to be one hypothesis (every
 /// joint and the root's rotation within [`MERGE_RAD`])? `dq` is scratch of length nv.
 fn poses_agree(s: &Subject, a: &[f64], b: &[f64], dq: &mut [f64]) -> bool {
@@ -169,6 +168,7 @@ fn best_candidate<'a>(cands: impl Iterator<Item = &'a Candidate>) -> Option<&'a 
 /// The limb checks of a candidate, with the association and pose they were made at.
 type TopCheck = (Vec<CameraAssociation>, Vec<f64>, Vec<reacquire::LimbCheck>);
 
+/// Heading of a pose about the vertical (rad), from its root quaternion (w, x, y, z at 3..7).
 fn heading(q: &[f64]) -> f64 {
     2.0 * q[6].atan2(q[3])
 }
