@@ -288,7 +288,7 @@ impl PoseSolver {
         self.marker_buf = markers;
         if let Some(p) = prior {
             subject.difference(&p.mean, qpos, &mut self.tangent);
-            // ½ δᵀ(WᵀW)δ, and its gradient (WᵀW)δ: d(x ⊖ mean)/d(dx) ≈ I, exact for hinges and
+            // ½ δᵀΛδ, and its gradient Λδ: d(x ⊖ mean)/d(dx) ≈ I, exact for hinges and
             // the root position, first order for the root rotation, which is all Gauss–Newton
             // needs.
             let info = p.information().as_slice();
@@ -436,42 +436,19 @@ impl PoseSolver {
         start: &[f64],
         cfg: &SolverConfig,
     ) -> Solution {
-        let x = start.to_vec();
-        // Nothing to solve: the start's cost only.
-        if (obs.is_empty() && prior.is_none()) || cfg.max_iterations == 0 {
-            let cost = self.linearise(subject, cameras, obs, prior, &x, cfg, false);
+        let mut x = start.to_vec();
+        // With nothing to solve, the start's cost only; otherwise the first iteration's normal
+        // equations come with it.
+        let trivial = (obs.is_empty() && prior.is_none()) || cfg.max_iterations == 0;
+        let first = self.linearise(subject, cameras, obs, prior, &x, cfg, !trivial);
+        let (Some(mut cost), false) = (first, trivial) else {
             return Solution {
                 qpos: x,
-                cost: cost.unwrap_or(f64::INFINITY),
-                iterations: 0,
-                information: None,
-            };
-        }
-        // The first iteration's normal equations come with the start's cost.
-        let Some(cost) = self.linearise(subject, cameras, obs, prior, &x, cfg, true) else {
-            return Solution {
-                qpos: x,
-                cost: f64::INFINITY,
+                cost: first.unwrap_or(f64::INFINITY),
                 iterations: 0,
                 information: None,
             };
         };
-        self.iterate(subject, cameras, obs, prior, x, cost, cfg)
-    }
-
-    /// The LM iterations of [`PoseSolver::solve`] from `x`, whose cost is `cost` and whose
-    /// normal equations are in `h` and `g`.
-    #[allow(clippy::too_many_arguments)]
-    fn iterate(
-        &mut self,
-        subject: &Subject,
-        cameras: &[Camera],
-        obs: &[Observation],
-        prior: Option<&Prior>,
-        mut x: Vec<f64>,
-        mut cost: f64,
-        cfg: &SolverConfig,
-    ) -> Solution {
         let nv = subject.nv;
         let mut lambda = 1e-3;
         let mut it = 0;
