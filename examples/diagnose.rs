@@ -3,7 +3,7 @@
 //! -- SEQDIR RESDIR FRAME`.
 use nalgebra::Point2;
 use std::path::PathBuf;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::visibility::VisibilityModel;
 
 fn read_rows(p: &PathBuf, frame: usize) -> Vec<Vec<String>> {

@@ -4,7 +4,7 @@
 //! hidden and visible markers, and the mean log-likelihood of the truth under P_D = λ_D v.
 //! `cargo run --release --example vis_calib -- SEQDIR...` (env VC_BLUR, VC_SKIP override).
 use std::path::PathBuf;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::visibility::VisibilityModel;
 
 fn rows(p: &PathBuf) -> Vec<Vec<String>> {

@@ -4,11 +4,13 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use trellis_sim::sequence::Staging;
+use trellis_model::result::{write_results, Summary};
+use trellis_model::ObservedSequence;
+use trellis_model::Sequence;
+use trellis_model::Staging;
+use trellis_sim::render::write_camera_image;
 use trellis_sim::simulate::simulate_with_images;
-use trellis_sim::{simulate as run_simulation, Overrides, Scene, Sequence};
-use trellis_tracker::input::ObservedSequence;
-use trellis_tracker::results::{write_results, Summary};
+use trellis_sim::{simulate as run_simulation, Overrides, Scene};
 use trellis_tracker::run::{track_sequence, TrackRun};
 use trellis_tracker::TrackerConfig;
 
@@ -91,7 +93,11 @@ pub fn simulate_to(scene_path: &Path, overrides: &Overrides, out: &Path, images:
     let pb = progress_bar(scene.frames(), "simulating");
     let progress = |n: usize| pb.inc(n as u64);
     let seq = if images {
-        simulate_with_images(&scene, &|img| staging.write_image(img), &progress)?
+        simulate_with_images(
+            &scene,
+            &|img| write_camera_image(&staging.path().join("images"), img),
+            &progress,
+        )?
     } else {
         run_simulation(&scene, &progress)?
     };
@@ -124,8 +130,8 @@ pub fn print_summary(seq: &Sequence, out: &Path, secs: f64) {
     let (mut fa, mut merged) = (0usize, 0usize);
     for l in labels {
         match l {
-            trellis_sim::detect::Label::FalseAlarm => fa += 1,
-            trellis_sim::detect::Label::Markers(v) if v.len() > 1 => merged += 1,
+            trellis_model::Label::FalseAlarm => fa += 1,
+            trellis_model::Label::Markers(v) if v.len() > 1 => merged += 1,
             _ => {}
         }
     }

@@ -9,10 +9,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use trellis_bench::figures::{self, choose_frame, FrameScene, Recording};
 use trellis_bench::sweep::{parse_seeds, run_sweep, summary_markdown, write_tables, SweepSpec, TrackerKind};
+use trellis_model::error::write_atomic;
+use trellis_model::result::write_results;
+use trellis_model::ObservedSequence;
 use trellis_sim::Overrides;
-use trellis_tracker::error::write_atomic;
-use trellis_tracker::input::ObservedSequence;
-use trellis_tracker::results::write_results;
 use trellis_tracker::run::{track_sequence_with, TrackRun};
 use trellis_tracker::{Tracker, TrackerConfig};
 

@@ -5,8 +5,9 @@
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
-use trellis_tracker::input::ObservedSequence;
-use trellis_tracker::{FrameResult, Tracker, TrackerConfig};
+use trellis_model::FrameResult;
+use trellis_model::ObservedSequence;
+use trellis_tracker::{Tracker, TrackerConfig};
 
 /// (frame, camera, detection) → truth label ("FA" for a false alarm).
 type Truth = HashMap<(usize, usize, usize), String>;

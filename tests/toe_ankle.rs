@@ -15,7 +15,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
 
 const SEED: &str = "40";

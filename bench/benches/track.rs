@@ -4,9 +4,10 @@
 //! default. Run with `cargo bench -p trellis-bench --bench track`.
 use std::path::Path;
 use std::time::Instant;
+use trellis_model::Subject;
 use trellis_sim::{simulate, Scene};
 use trellis_tracker::assign::{bench as gen, k_best, murty_k_best, solve};
-use trellis_tracker::{Subject, Tracker, TrackerConfig};
+use trellis_tracker::{Tracker, TrackerConfig};
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -83,7 +84,7 @@ fn main() {
 }
 
 /// Tracks one sequence with `cfg`: seconds, stage CPU seconds, frames.
-fn track_one(seq: &trellis_sim::Sequence, cfg: &TrackerConfig) -> (f64, [f64; 3], usize) {
+fn track_one(seq: &trellis_model::Sequence, cfg: &TrackerConfig) -> (f64, [f64; 3], usize) {
     let subject = Subject::from_xml(&seq.subject_xml, &seq.meta.markers).expect("subject");
     let mut tracker = Tracker::new(subject, seq.rig.clone(), cfg.clone(), seq.meta.fps);
     let t = Instant::now();

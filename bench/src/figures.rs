@@ -19,13 +19,14 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use trellis_sim::detect::Label;
-use trellis_tracker::camera::Camera;
-use trellis_tracker::error::Result;
-use trellis_tracker::mht::FrameResult;
-use trellis_tracker::shapes::{Shape, ShapeKind};
-use trellis_tracker::subject::{Data, Subject};
-use trellis_tracker::{Hypothesis, Rig};
+use trellis_model::camera::Camera;
+use trellis_model::error::Result;
+use trellis_model::shapes::{Shape, ShapeKind};
+use trellis_model::subject::{Data, Subject};
+use trellis_model::FrameResult;
+use trellis_model::Label;
+use trellis_model::Rig;
+use trellis_tracker::Hypothesis;
 
 /// Size (px) of the camera-views figure, SVG and PNG alike.
 pub const CAMERA_VIEWS_SIZE: (u32, u32) = (1500, 900);

@@ -2,8 +2,8 @@
 //! or a simulated sequence's truth — so generated dances can be held against real ones.
 use nalgebra::Point3;
 use std::path::Path;
+use trellis_model::error::{read_to_string, Error, Result};
 use trellis_sim::choreography::{motion_stats, MotionStats};
-use trellis_tracker::error::{read_to_string, Error, Result};
 
 /// Marker trajectories in metres (frame-major; NaN where a marker is missing) and the rate.
 pub struct Recording {
@@ -56,7 +56,7 @@ pub fn read_c3d(path: &Path) -> Result<Recording> {
 
 /// Reads a simulated sequence's `truth/markers.csv` and its frame rate.
 pub fn read_sequence(dir: &Path) -> Result<Recording> {
-    let meta = trellis_tracker::Meta::load(&dir.join("observations/meta.toml"))?;
+    let meta = trellis_model::Meta::load(&dir.join("observations/meta.toml"))?;
     let path = dir.join("truth/markers.csv");
     let text = read_to_string(&path)?;
     let n = meta.markers.len();
@@ -85,7 +85,7 @@ pub fn read_sequence(dir: &Path) -> Result<Recording> {
 pub fn read_bvh(path: &Path) -> Result<Recording> {
     use trellis_sim::bvh::{Bvh, BvhConfig, Retargeter};
     let bvh = Bvh::load(path)?;
-    let subject = trellis_tracker::Subject::humanoid("fullbody")?;
+    let subject = trellis_model::Subject::humanoid("fullbody")?;
     let cfg = BvhConfig {
         blend: 0.0,
         ..BvhConfig::new(path)

@@ -19,7 +19,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{register_font, FontStyle};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use trellis_tracker::error::{write_atomic, Error, Result};
+use trellis_model::error::{write_atomic, Error, Result};
 
 /// Where Debian's `fonts-dejavu-core` puts the font the PNGs are drawn with.
 pub const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";

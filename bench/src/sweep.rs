@@ -8,11 +8,11 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use trellis_sim::sequence::Staging;
+use trellis_model::error::{write_atomic, Error, Result};
+use trellis_model::result::write_results;
+use trellis_model::ObservedSequence;
+use trellis_model::Staging;
 use trellis_sim::{simulate, Overrides, Scene};
-use trellis_tracker::error::{write_atomic, Error, Result};
-use trellis_tracker::input::ObservedSequence;
-use trellis_tracker::results::write_results;
 use trellis_tracker::run::track_sequence;
 use trellis_tracker::TrackerConfig;
 
@@ -188,7 +188,7 @@ pub fn runs_csv(runs: &[Run]) -> String {
 
 /// Reads a `runs.csv` written by [`runs_csv`] (for merging shards).
 pub fn read_runs_csv(path: &Path) -> Result<Vec<Run>> {
-    let text = trellis_tracker::error::read_to_string(path)?;
+    let text = trellis_model::error::read_to_string(path)?;
     let mut lines = text.lines().enumerate();
     if lines.next().map(|(_, h)| h.trim()) != Some(CSV_HEADER) {
         return Err(Error::parse(path, 1, "not a Trellis runs.csv (unexpected header)"));
@@ -313,7 +313,7 @@ pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
 /// present and its mean detection accuracy may drop by at most `tolerance`. Returns the
 /// failures, one line each (empty when the check passes).
 pub fn check(cells: &[CellSummary], baseline: &Path, tolerance: f64) -> Result<Vec<String>> {
-    let text = trellis_tracker::error::read_to_string(baseline)?;
+    let text = trellis_model::error::read_to_string(baseline)?;
     let base: Vec<CellSummary> =
         serde_json::from_str(&text).map_err(|e| Error::parse(baseline, e.line(), e.to_string()))?;
     let mut failures = Vec::new();

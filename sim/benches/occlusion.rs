@@ -6,10 +6,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use std::time::Instant;
+use trellis_model::rig::Rig;
+use trellis_model::shapes::Shape;
+use trellis_model::subject::Subject;
 use trellis_sim::occlusion::{analytic_visibility_into, in_view, Occluder, QueryMode};
-use trellis_tracker::rig::Rig;
-use trellis_tracker::shapes::Shape;
-use trellis_tracker::subject::Subject;
 
 struct Frame {
     markers: Vec<Point3<f64>>,

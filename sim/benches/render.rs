@@ -8,11 +8,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::hint::black_box;
 use std::time::Instant;
+use trellis_model::rig::Rig;
+use trellis_model::subject::Subject;
 use trellis_sim::image_detect::{complete_exposure, draw_spots, expose_near_threshold, BlobFinder, ImageDetector};
 use trellis_sim::render::{write_depth_exr, write_png, CameraRays, Rendered, Renderer};
 use trellis_sim::scene::{Detector, SensorSpec};
-use trellis_tracker::rig::Rig;
-use trellis_tracker::subject::Subject;
 
 /// Poses with every hinge uniform within its limits, standing near the volume centre.
 fn random_poses(subject: &Subject, n: usize) -> Vec<Vec<f64>> {

@@ -3,7 +3,7 @@
 //! writing the sequence folder. Run with `cargo bench -p trellis-sim --bench simulate`.
 use std::path::Path;
 use std::time::Instant;
-use trellis_sim::sequence::Staging;
+use trellis_model::Staging;
 use trellis_sim::{simulate, Scene};
 
 fn main() {

@@ -44,7 +44,7 @@ use pose::{a_pose_channels, rad, Limits, NCH};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use trellis_tracker::Subject;
+use trellis_model::Subject;
 
 /// The moves the generator knows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Deserialize, Serialize)]

@@ -4,17 +4,9 @@ use nalgebra::{Point2, Point3};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_distr::{Distribution, Normal, Poisson};
-use trellis_tracker::Camera;
+use trellis_model::{Camera, Label};
 
 use crate::scene::SensorSpec;
-
-/// What made a detection.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Label {
-    FalseAlarm,
-    /// Indices of the markers whose blobs merged into this detection (one unless merged).
-    Markers(Vec<usize>),
-}
 
 /// The detections of one camera in one frame, with their truth, in the same (shuffled) order.
 #[derive(Clone, Debug, Default, PartialEq)]

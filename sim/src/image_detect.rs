@@ -34,7 +34,7 @@
 //! so a marker whose centre is hidden but whose sphere shows in part makes a blob (labelled
 //! with it) while its visibility says hidden — more detections per camera-frame than the
 //! analytic detector makes from the same scene.
-use crate::detect::{CameraFrame, Label};
+use crate::detect::CameraFrame;
 use crate::render::{CameraRays, Footprint, Rendered, Renderer};
 use crate::scene::SensorSpec;
 use nalgebra::Point2;
@@ -42,6 +42,7 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use rand_distr::{Distribution, Poisson};
 use rayon::prelude::*;
+use trellis_model::Label;
 
 /// Radius of a false-alarm spot (px): about a marker's size at 4–5 m on a 640-px, 60° camera.
 pub const FALSE_ALARM_RADIUS_PX: f64 = 0.8;

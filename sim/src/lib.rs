@@ -7,8 +7,7 @@ pub mod image_detect;
 pub mod occlusion;
 pub mod render;
 pub mod scene;
-pub mod sequence;
 pub mod simulate;
 
 pub use scene::{Overrides, Scene};
-pub use simulate::{simulate, Sequence, Truth};
+pub use simulate::simulate;

@@ -55,8 +55,8 @@ use embree3::{
 };
 use nalgebra::{Point3, Vector3};
 use std::collections::HashMap;
-use trellis_tracker::camera::Camera;
-use trellis_tracker::shapes::{Shape, ShapeKind};
+use trellis_model::camera::Camera;
+use trellis_model::shapes::{Shape, ShapeKind};
 
 /// Where each ray starts along its direction from the marker (m).
 pub const RAY_TNEAR: f64 = 0.002;

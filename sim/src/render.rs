@@ -56,9 +56,9 @@ use embree3::{
 use nalgebra::{Point2, Point3, Vector3};
 use rayon::prelude::*;
 use std::path::Path;
-use trellis_tracker::camera::Camera;
-use trellis_tracker::error::{write_atomic, Error, Result};
-use trellis_tracker::shapes::{Shape, ShapeKind};
+use trellis_model::camera::Camera;
+use trellis_model::error::{write_atomic, Error, Result};
+use trellis_model::shapes::{Shape, ShapeKind};
 
 /// The marker-buffer value of a pixel no marker covers.
 pub const NO_MARKER: u32 = u32::MAX;
@@ -824,6 +824,27 @@ impl<'a> Tracer<'a> {
         let disc = b * b - a * cc;
         (a > 0.0 && disc >= 0.0).then(|| ((-b + disc.sqrt()) / a) as f32)
     }
+}
+
+/// Writes one camera-frame's image and depth map under `dir` (a sequence folder's
+/// `images/`): `cam{c}/{frame:06}.png` (8-bit gray) and `cam{c}/{frame:06}_depth.exr` (one
+/// `f32` channel `Z`: metres along the optical axis, `+∞` where no surface was hit), camera and
+/// frame counted from 0 as in `detections.csv`. Safe to call from several threads at once.
+pub fn write_camera_image(dir: &Path, img: &CameraImage<'_>) -> Result<()> {
+    let dir = dir.join(format!("cam{}", img.camera));
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    write_png(
+        &dir.join(format!("{:06}.png", img.frame)),
+        img.width,
+        img.height,
+        img.intensity,
+    )?;
+    write_depth_exr(
+        &dir.join(format!("{:06}_depth.exr", img.frame)),
+        img.width,
+        img.height,
+        img.depth,
+    )
 }
 
 /// Writes an 8-bit grayscale PNG atomically (temporary file, then rename).

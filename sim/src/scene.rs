@@ -5,8 +5,8 @@ use crate::choreography::DanceConfig;
 use nalgebra::Point3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use trellis_tracker::error::{parse_toml, read_to_string, Error, Result};
-use trellis_tracker::{Rig, Subject};
+use trellis_model::error::{parse_toml, read_to_string, Error, Result};
+use trellis_model::{Rig, Subject};
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -441,8 +441,8 @@ impl Scene {
     /// The marker names the scene asks for.
     pub fn marker_names(&self) -> Result<Vec<String>> {
         match &self.subject.markers {
-            MarkerSpec::Set(name) => trellis_tracker::subject::marker_set(name).ok_or_else(|| {
-                let known = trellis_tracker::subject::marker_set_names().join(", ");
+            MarkerSpec::Set(name) => trellis_model::subject::marker_set(name).ok_or_else(|| {
+                let known = trellis_model::subject::marker_set_names().join(", ");
                 self.invalid(
                     "subject.markers",
                     &format!("unknown marker set `{name}` (known: {known})"),
@@ -458,7 +458,7 @@ impl Scene {
         let markers = self.marker_names()?;
         let subject = match &self.subject.model {
             Some(p) => Subject::load(&self.dir.join(p), &markers),
-            None => Subject::from_xml(trellis_tracker::subject::HUMANOID_XML, &markers),
+            None => Subject::from_xml(trellis_model::subject::HUMANOID_XML, &markers),
         };
         subject.map_err(|e| match e {
             Error::Model(m) => self.invalid("subject", &m),

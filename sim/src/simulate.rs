@@ -11,7 +11,7 @@
 //! clean render of all markers, which uses no random numbers, so the detections are the same
 //! as without images.
 use crate::choreography;
-use crate::detect::{detect, CameraFrame, Label};
+use crate::detect::{detect, CameraFrame};
 use crate::image_detect::ImageDetector;
 use crate::occlusion::Occluder;
 use crate::render::{CameraImage, CameraRays, Rendered, Renderer};
@@ -20,32 +20,8 @@ use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
-use trellis_tracker::observations::{CameraMeta, Frame, Meta, FORMAT, FORMAT_VERSION};
-use trellis_tracker::{Error, Observations, Result, Rig, Subject};
-
-/// The exact truth of a sequence, never shown to a tracker.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Truth {
-    /// Per frame, per camera, per detection (same order as the observations).
-    pub labels: Vec<Vec<Vec<Label>>>,
-    /// Per frame, the world position of every marker.
-    pub markers: Vec<Vec<Point3<f64>>>,
-    /// Per frame, the true qpos.
-    pub poses: Vec<Vec<f64>>,
-    /// Per frame, visibility of marker m from camera c at `m * cameras + c`.
-    pub visibility: Vec<Vec<bool>>,
-}
-
-/// A simulated sequence: what a tracker may read, and the truth.
-pub struct Sequence {
-    pub meta: Meta,
-    pub rig: Rig,
-    pub subject_xml: String,
-    /// qpos column names (root position, root quaternion w-first, joints).
-    pub pose_names: Vec<String>,
-    pub observations: Observations,
-    pub truth: Truth,
-}
+use trellis_model::detections::{CameraMeta, Frame, Meta, FORMAT, FORMAT_VERSION};
+use trellis_model::{Error, Observations, Result, Rig, Sequence, Subject, Truth};
 
 /// The subject as simulated when the scene asks for a mismatch: the scene's model perturbed
 /// by its options (seeded); `None` when it matches the model exactly.

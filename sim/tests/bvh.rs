@@ -5,12 +5,12 @@ use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use trellis_model::subject::Data;
+use trellis_model::Subject;
 use trellis_sim::bvh::fk::y_up_to_z_up;
 use trellis_sim::bvh::{Bvh, BvhConfig, Clip, Playback, Retargeter, Scale};
 use trellis_sim::choreography::{generate, DanceConfig};
 use trellis_sim::{simulate, Overrides, Scene};
-use trellis_tracker::subject::Data;
-use trellis_tracker::Subject;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -3,11 +3,11 @@
 //! vocabulary and the capture volume.
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use std::time::Instant;
+use trellis_model::subject::Data;
+use trellis_model::Subject;
 use trellis_sim::choreography::{
     choreograph, generate, marker_trajectories, motion_stats, Dance, DanceConfig, MotionStats, MoveKind,
 };
-use trellis_tracker::subject::Data;
-use trellis_tracker::Subject;
 
 fn subject(set: &str) -> Subject {
     Subject::humanoid(set).unwrap()

@@ -16,7 +16,7 @@ fn paper(extra: &str) -> Scene {
 /// Largest distance between the truth's markers and the nominal model's markers at the true pose.
 fn worst_model_error(scene: &Scene) -> f64 {
     let seq = simulate(scene, &|_| {}).unwrap();
-    let nominal = trellis_tracker::Subject::from_xml(&seq.subject_xml, &seq.meta.markers).unwrap();
+    let nominal = trellis_model::Subject::from_xml(&seq.subject_xml, &seq.meta.markers).unwrap();
     let mut d = nominal.data();
     let mut worst: f64 = 0.0;
     for (q, truth) in seq.truth.poses.iter().zip(&seq.truth.markers) {

@@ -4,11 +4,11 @@
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use trellis_model::camera::Camera;
+use trellis_model::rig::Rig;
+use trellis_model::shapes::{Shape, ShapeKind};
+use trellis_model::subject::Subject;
 use trellis_sim::occlusion::{analytic_blocked, analytic_visibility, in_view, occlusion_segment, Occluder, QueryMode};
-use trellis_tracker::camera::Camera;
-use trellis_tracker::rig::Rig;
-use trellis_tracker::shapes::{Shape, ShapeKind};
-use trellis_tracker::subject::Subject;
 
 const HFOV_DEG: f64 = 60.0;
 

@@ -4,12 +4,13 @@
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use trellis_sim::detect::{CameraFrame, Label};
+use trellis_model::camera::Camera;
+use trellis_model::shapes::{Shape, ShapeKind};
+use trellis_model::Label;
+use trellis_sim::detect::CameraFrame;
 use trellis_sim::image_detect::{expose, BlobFinder, ImageDetector};
 use trellis_sim::render::{read_depth_exr, read_png, CameraRays, RenderOptions, Renderer, NO_MARKER};
 use trellis_sim::scene::{Detector, SensorSpec};
-use trellis_tracker::camera::Camera;
-use trellis_tracker::shapes::{Shape, ShapeKind};
 
 /// The paper's lens: 640×480, 60° horizontal field of view (f ≈ 554 px).
 fn camera_at(position: Point3<f64>, target: Point3<f64>) -> Camera {
@@ -263,7 +264,7 @@ fn depth_matches_closed_forms() {
 
 /// A body in front of a camera, for the determinism tests: the humanoid's shapes and markers.
 fn humanoid_frame() -> (Vec<Shape>, Vec<Point3<f64>>) {
-    let subject = trellis_tracker::subject::Subject::humanoid("fullbody").expect("humanoid");
+    let subject = trellis_model::subject::Subject::humanoid("fullbody").expect("humanoid");
     let mut data = subject.data();
     subject.set_pose(&mut data, &subject.a_pose(0.0, 0.0, 0.4));
     (subject.shapes(&data), subject.markers(&data))
@@ -407,8 +408,13 @@ fn simulate_with_images_writes_readable_files() {
     scene.sensor.detector = Detector::Image;
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("seq");
-    let staging = trellis_sim::sequence::Staging::new(&out).unwrap();
-    let seq = trellis_sim::simulate::simulate_with_images(&scene, &|img| staging.write_image(img), &|_| {}).unwrap();
+    let staging = trellis_model::Staging::new(&out).unwrap();
+    let seq = trellis_sim::simulate::simulate_with_images(
+        &scene,
+        &|img| trellis_sim::render::write_camera_image(&staging.path().join("images"), img),
+        &|_| {},
+    )
+    .unwrap();
     staging.commit(&seq).unwrap();
     // Determinism of the whole pipeline across thread counts, images included.
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();

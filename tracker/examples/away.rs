@@ -5,7 +5,7 @@
 mod common;
 
 use std::path::PathBuf;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
 
 fn main() {

@@ -7,7 +7,7 @@
 //! parts its ray to the camera passes within 3 cm of (what hides it).
 use mujoco_rs::prelude::MjtObjBase;
 use std::path::PathBuf;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::visibility::VisibilityModel;
 use trellis_tracker::{Tracker, TrackerConfig};
 

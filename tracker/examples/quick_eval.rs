@@ -6,7 +6,7 @@ mod common;
 
 use std::collections::HashMap;
 use std::path::PathBuf;
-use trellis_tracker::input::ObservedSequence;
+use trellis_model::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
 
 fn main() {

@@ -3,9 +3,9 @@
 //! false alarms) is a ray through the body; two or more rays are triangulated by least
 //! squares; a single camera takes the depth from the detections' vertical spread against the
 //! subject's own A-pose height.
-use crate::rig::Rig;
-use crate::subject::Subject;
 use nalgebra::{Matrix3, Point2, Point3, Vector3};
+use trellis_model::rig::Rig;
+use trellis_model::subject::Subject;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);

@@ -3,7 +3,7 @@
 //! head). A limb is what the tracker loses as a whole when few cameras see it — its
 //! markers can swap, fold back or drift while the trunk stays right — so re-acquisition
 //! works limb by limb.
-use crate::subject::Subject;
+use trellis_model::subject::Subject;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Limb {

@@ -7,17 +7,18 @@
 //! commits frame k − L as frame k arrives. Limbs the best candidate leaves suspect are
 //! re-acquired (`reacquire`). I = J = 1 is the single-hypothesis tracker the paper improves on.
 use crate::association::{best_associations, log_gaussian, AssociationConfig, CameraAssociation, CameraPrediction};
-use crate::camera::Camera;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor};
-use crate::rig::Rig;
 use crate::solver::{Observation, PoseSolver, Prior, SolverConfig, SolverPool};
-use crate::subject::Subject;
 use crate::visibility::VisibilityModel;
 use nalgebra::{DMatrix, Matrix2, Matrix3, Point2};
 use rayon::prelude::*;
 use std::collections::HashMap;
 use std::time::Instant;
+use trellis_model::camera::Camera;
+use trellis_model::rig::Rig;
+use trellis_model::subject::Subject;
+use trellis_model::FrameResult;
 
 mod reacquire;
 mod smooth;
@@ -81,15 +82,6 @@ impl Default for TrackerConfig {
             visibility_solve: true,
         }
     }
-}
-
-/// The tracker's answer for one frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FrameResult {
-    /// Solved qpos, or `None` before the subject was found.
-    pub qpos: Option<Vec<f64>>,
-    /// Per camera, per detection: the marker that made it, or `None` for a false alarm.
-    pub labels: Vec<Vec<Option<usize>>>,
 }
 
 #[derive(Clone, Debug)]
@@ -1227,7 +1219,7 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::twins;
-    use crate::subject::Subject;
+    use trellis_model::subject::Subject;
 
     /// Turned round, the left toe stands where the right ankle was (and so on): the relabelling
     /// that the start-up's twin uses, derived from the A-pose alone.

@@ -1,6 +1,6 @@
 //! Predictors of the next state from a hypothesis's past states (paper §3: the baseline is
 //! constant velocity in joint space). A trait, so a better motion model can be swapped in.
-use crate::subject::Subject;
+use trellis_model::subject::Subject;
 
 pub trait Predictor: Send + Sync {
     /// Predicts the state at frame k from the state at k-1 (`last`) and the path's velocity

@@ -1,10 +1,11 @@
 //! Tracking a whole loaded sequence: every frame through the MHT, the best path at the end,
 //! the fixed-lag online output, and the run's summary (timing, per-stage cost, warnings).
-use crate::input::ObservedSequence;
-use crate::mht::{FrameResult, Tracker, TrackerConfig};
-use crate::results::Summary;
-use crate::subject::Subject;
+use crate::mht::{Tracker, TrackerConfig};
 use std::time::Instant;
+use trellis_model::result::Summary;
+use trellis_model::subject::Subject;
+use trellis_model::FrameResult;
+use trellis_model::ObservedSequence;
 
 /// The outcome of [`track_sequence`].
 pub struct TrackRun {

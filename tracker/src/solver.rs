@@ -6,10 +6,10 @@
 //! prediction holds joints that no detection constrains (switchable: the paper uses the
 //! likelihood alone), and the likelihood's visibility terms can join the cost
 //! ([`SolverConfig::visibility`], the tracker's second solve of its leading candidates).
-use crate::camera::Camera;
-use crate::subject::{Data, Subject};
 use crate::visibility::{NearParts, Nearest, VisibilityModel};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
+use trellis_model::camera::Camera;
+use trellis_model::subject::{Data, Subject};
 
 /// One detection assigned to one marker in one camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -128,7 +128,7 @@ pub struct PoseSolver {
     /// body's parts, one visibility term's gradient row, which camera saw which marker).
     marker_buf: Vec<Point3<f64>>,
     row_buf: Vec<[f64; 2]>,
-    shape_buf: Vec<crate::shapes::Shape>,
+    shape_buf: Vec<trellis_model::shapes::Shape>,
     vis_row: Vec<f64>,
     seen_by: Vec<bool>,
 }
@@ -555,8 +555,8 @@ pub fn markers_at(subject: &Subject, data: &mut Data, qpos: &[f64]) -> Vec<Point
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::Rig;
     use nalgebra::Vector2;
+    use trellis_model::rig::Rig;
 
     fn rng(seed: u64) -> impl FnMut() -> f64 {
         let mut s = seed;
@@ -748,7 +748,7 @@ mod tests {
             let truth = random_pose(&s, &mut r);
             let ms = markers_at(&s, &mut solver.data, &truth);
             let shapes = s.shapes(&solver.data);
-            let v = |m: usize, c: usize, shapes: &[crate::shapes::Shape], ms: &[Point3<f64>]| {
+            let v = |m: usize, c: usize, shapes: &[trellis_model::shapes::Shape], ms: &[Point3<f64>]| {
                 vis.visibility(shapes, &ms[m], s.marker_bodies[m], &rig.cameras[c])
             };
             // A marker the truth shows camera 0 (v > 0.9) among the others it hides.

@@ -8,9 +8,9 @@
 //! model that is slightly wrong cannot forbid the true association outright. The marker's own
 //! body part is ignored for the first few centimetres of the ray, so the skin a marker sits on
 //! does not hide it while the far side of the same limb still can.
-use crate::camera::Camera;
-use crate::shapes::{Segment, Shape, Witness};
 use nalgebra::Point3;
+use trellis_model::camera::Camera;
+use trellis_model::shapes::{Segment, Shape, Witness};
 
 /// See [`VisibilityModel::nearest_part`].
 #[derive(Clone, Copy, Debug)]
@@ -329,8 +329,8 @@ mod tests {
     /// Φ(clearance / (w/2)) floored, and v ≈ 1 (or 0 out of view) where there is none.
     #[test]
     fn nearest_part_gives_the_visibility() {
-        use crate::rig::Rig;
-        use crate::subject::Subject;
+        use trellis_model::rig::Rig;
+        use trellis_model::subject::Subject;
         let s = Subject::humanoid("paper15").unwrap();
         let rig = Rig::ring(4, 4.5, 1.5, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
         let vis = VisibilityModel::default();

@@ -31,8 +31,8 @@ use nalgebra::{UnitQuaternion, Vector3};
 use retarget::{facing, placed, FootLevel, Humanoid, Target};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use trellis_tracker::error::{Error, Result};
-use trellis_tracker::Subject;
+use trellis_model::error::{Error, Result};
+use trellis_model::Subject;
 
 /// How the file's lengths become metres.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]

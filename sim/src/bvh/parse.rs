@@ -6,7 +6,7 @@
 //! integers or floats (`0`, `-21`, `.0083333`, `1e-3`); lines may end in LF or CRLF, mixed.
 //! Each frame must be exactly one line with one value per channel.
 use std::path::{Path, PathBuf};
-use trellis_tracker::error::{read_to_string, Error, Result};
+use trellis_model::error::{read_to_string, Error, Result};
 
 /// One channel of a joint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -31,9 +31,9 @@ use super::fk::{forward, SkeletonPose, World};
 use super::parse::Bvh;
 use mujoco_rs::prelude::*;
 use nalgebra::{DMatrix, DVector, Matrix3, Point3, UnitQuaternion, Vector3};
-use trellis_tracker::error::{Error, Result};
-use trellis_tracker::subject::Data;
-use trellis_tracker::Subject;
+use trellis_model::error::{Error, Result};
+use trellis_model::subject::Data;
+use trellis_model::Subject;
 
 /// Roles of the file's joints, and the names they go by (CMU's first).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -26,8 +26,8 @@
 //!   air (no grip at all) the centre of mass coasts.
 //! - A soft wall keeps the root inside the capture volume.
 use super::pose::{write_qpos, Limits, Pose, Side, ANKLE, HIP_FLEX, KNEE};
-use trellis_tracker::subject::Data;
-use trellis_tracker::{ShapeKind, Subject};
+use trellis_model::subject::Data;
+use trellis_model::{ShapeKind, Subject};
 
 /// Scale (m) of the soft minimum over contact heights.
 const SOFT: f64 = 0.008;

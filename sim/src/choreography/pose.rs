@@ -4,8 +4,8 @@
 use super::layers::LegGeometry;
 use mujoco_rs::prelude::*;
 use nalgebra::{UnitQuaternion, Vector3};
-use trellis_tracker::subject::Data;
-use trellis_tracker::Subject;
+use trellis_model::subject::Data;
+use trellis_model::Subject;
 
 /// Hinge channels, in this order; the subject's qpos index is looked up by name.
 pub(crate) const JOINT_NAMES: [&str; 24] = [

@@ -3,7 +3,7 @@
 //! 0.40, p95 1.40 m/s and acceleration p50 3.7, p95 14.8 m/s²).
 use nalgebra::Point3;
 use serde::Serialize;
-use trellis_tracker::Subject;
+use trellis_model::Subject;
 
 /// Percentiles over all markers and frames: speeds (m/s) by central differences,
 /// accelerations (m/s²) by second differences.

@@ -1,10 +1,10 @@
 //! A tracker fed a subject standing still in front of two cameras (tests of the MHT's parts).
 use super::Tracker;
-use crate::camera::Camera;
-use crate::rig::Rig;
-use crate::subject::Subject;
 use crate::TrackerConfig;
 use nalgebra::{Point2, Point3};
+use trellis_model::camera::Camera;
+use trellis_model::rig::Rig;
+use trellis_model::subject::Subject;
 
 /// The standing pose, and the (noise-free, complete) detections of it in two cameras.
 pub fn standing() -> (Vec<f64>, Vec<Vec<Point2<f64>>>) {

@@ -1,38 +1,82 @@
-//! A tracking result folder: `labels.csv` (same header as the truth's), `pose.csv` (solved
-//! qpos per frame), `markers.c3d` (solved 3D markers, the field's standard format) and
-//! `summary.json`. Each file is written atomically.
-use crate::error::{write_atomic, Error, Result};
-use crate::mht::FrameResult;
+//! A tracking result folder: `labels.csv` (same header as the truth's, one marker name or
+//! `FA` per detection), `labels_online.csv` (the fixed-lag output), `pose.csv` (solved qpos per
+//! frame), `markers.c3d` (solved 3D markers, the field's standard format) and
+//! `summary.json`. One writer ([`write_results`], each file atomically) and the readers the
+//! bench and the developer tools use.
+use crate::error::{read_to_string, write_atomic, Error, Result};
 use crate::subject::Subject;
+use crate::truth::{self, Label, Labels};
 use c3dio::prelude::*;
-use std::fmt::Write as _;
 use std::path::Path;
 
-/// Timing and size of a tracking run.
+/// A tracker's answer for one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameResult {
+    /// Solved qpos, or `None` before the subject was found.
+    pub qpos: Option<Vec<f64>>,
+    /// Per camera, per detection: the marker that made it, or `None` for a false alarm.
+    pub labels: Vec<Vec<Option<usize>>>,
+}
+
+/// Timing and size of a tracking run (`summary.json`).
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
+    /// Frames tracked.
     pub frames: usize,
+    /// Wall-clock milliseconds per frame.
     pub ms_per_frame: f64,
+    /// I: state hypotheses kept per frame.
     pub states: usize,
+    /// J: association hypotheses per state.
     pub hypotheses: usize,
+    /// The sequence's frame rate (Hz).
     pub fps: f64,
     /// Milliseconds per frame spent in association, visibility and pose solving.
     pub stage_ms_per_frame: std::collections::BTreeMap<String, f64>,
+    /// Input problems worked around.
     pub warnings: usize,
+}
+
+impl Summary {
+    /// Reads `summary.json`.
+    pub fn load(path: &Path) -> Result<Summary> {
+        serde_json::from_str(&read_to_string(path)?).map_err(|e| Error::parse(path, e.line(), e.to_string()))
+    }
 }
 
 /// `labels.csv`: header `frame,camera,detection,label`, label = marker name or `FA`.
 pub fn labels_csv(results: &[FrameResult], markers: &[String]) -> String {
-    let mut s = String::from("frame,camera,detection,label\n");
-    for (f, r) in results.iter().enumerate() {
-        for (c, labels) in r.labels.iter().enumerate() {
-            for (d, l) in labels.iter().enumerate() {
-                let name = l.map_or("FA", |m| markers[m].as_str());
-                let _ = writeln!(s, "{f},{c},{d},{name}");
-            }
-        }
-    }
-    s
+    let labels: Labels<Option<usize>> = results.iter().map(|r| r.labels.clone()).collect();
+    truth::labels_csv(&labels, |l| l.map_or("FA", |m| markers[m].as_str()).to_string())
+}
+
+/// Reads a result's `labels.csv` (one marker or `FA` per detection) for a sequence of
+/// `frames` frames, `cameras` cameras and marker names `markers`.
+pub fn read_labels(path: &Path, frames: usize, cameras: usize, markers: &[String]) -> Result<Labels<Option<usize>>> {
+    let labels = truth::read_labels(path, frames, cameras, markers)?;
+    labels
+        .into_iter()
+        .map(|cams| {
+            cams.into_iter()
+                .map(|dets| {
+                    dets.into_iter()
+                        .map(|l| match l {
+                            Label::FalseAlarm => Ok(None),
+                            Label::Markers(m) if m.len() == 1 => Ok(Some(m[0])),
+                            Label::Markers(m) => Err(Error::invalid(
+                                path,
+                                "label",
+                                format!(
+                                    "`{}`: a result labels each detection with one marker",
+                                    truth::label_text(&Label::Markers(m), markers)
+                                ),
+                            )),
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// qpos column names: root position, root quaternion (w first), then the joints.
@@ -46,18 +90,27 @@ pub fn pose_names(subject: &Subject) -> Vec<String> {
 
 /// `pose.csv`: frame then qpos; empty cells before the subject was found.
 pub fn pose_csv(results: &[FrameResult], subject: &Subject) -> String {
-    let mut s = format!("frame,{}\n", pose_names(subject).join(","));
-    for (f, r) in results.iter().enumerate() {
-        let _ = write!(s, "{f}");
-        match &r.qpos {
-            Some(q) => q.iter().for_each(|v| {
-                let _ = write!(s, ",{v:.9}");
-            }),
-            None => (0..subject.nq).for_each(|_| s.push(',')),
-        }
-        s.push('\n');
+    truth::pose_csv(&pose_names(subject), results.iter().map(|r| r.qpos.clone()))
+}
+
+/// Reads a result's `pose.csv`: one row per frame, `None` where the subject was not found
+/// (empty cells); every row must have `nq` values.
+pub fn read_poses(path: &Path, nq: usize) -> Result<Vec<Option<Vec<f64>>>> {
+    let (header, rows) = truth::read_frame_table(path)?;
+    if header.len() != nq + 1 {
+        return Err(Error::invalid(
+            path,
+            "header",
+            format!(
+                "{} columns, the subject has {nq} qpos values",
+                header.len().saturating_sub(1)
+            ),
+        ));
     }
-    s
+    Ok(rows
+        .into_iter()
+        .map(|r| r.iter().all(|v| v.is_finite()).then_some(r))
+        .collect())
 }
 
 /// Solved 3D marker positions per frame (`None` before the subject was found).

@@ -1,0 +1,202 @@
+//! The sequence folder (format `trellis-sequence`, version 1): `observations/` — everything
+//! a tracker may read (`meta.toml`, `rig.toml`, `subject.xml`, `detections.csv`) — and
+//! `truth/` apart ([`crate::truth`]). One reader ([`ObservedSequence::load`], checked for
+//! consistency: the rig, the metadata and the detections must agree) and one writer
+//! ([`Staging`], built in a temporary folder beside the target and renamed into place, so a
+//! failure leaves nothing).
+//!
+//! With `trellis simulate --images`, a third top-level folder `images/` holds the rendered
+//! camera-frames (`images/cam{c}/{frame:06}.png` and `{frame:06}_depth.exr`); they are
+//! neither observations (a tracker reads detections, not pixels) nor truth strictly, so they
+//! sit apart from both. The simulator writes them into [`Staging::path`].
+use crate::detections::{Meta, Observations};
+use crate::error::{write_atomic, Error, Result};
+use crate::rig::Rig;
+use crate::subject::Subject;
+use crate::truth::Truth;
+use std::path::{Path, PathBuf};
+
+/// The tracker's input, loaded from `SEQDIR/observations/`.
+pub struct ObservedSequence {
+    /// `meta.toml`.
+    pub meta: Meta,
+    /// `rig.toml`.
+    pub rig: Rig,
+    /// `subject.xml` with the marker set of `meta.toml`.
+    pub subject: Subject,
+    /// `detections.csv`.
+    pub observations: Observations,
+    /// Problems that were worked around (e.g. non-finite detections that will be ignored).
+    pub warnings: Vec<String>,
+}
+
+impl ObservedSequence {
+    /// Loads `dir/observations/` (or `dir` itself if it is the observations folder).
+    pub fn load(dir: &Path) -> Result<ObservedSequence> {
+        let obs_dir = if dir.join("observations").is_dir() {
+            dir.join("observations")
+        } else {
+            dir.to_path_buf()
+        };
+        let meta_path = obs_dir.join("meta.toml");
+        if !meta_path.is_file() {
+            return Err(Error::invalid(
+                dir,
+                "observations/meta.toml",
+                "not found: is this a Trellis sequence folder?",
+            ));
+        }
+        let meta = Meta::load(&meta_path)?;
+        let rig_path = obs_dir.join("rig.toml");
+        let rig = Rig::load(&rig_path)?;
+        if rig.cameras.len() != meta.cameras.len() {
+            return Err(Error::invalid(
+                &rig_path,
+                "camera",
+                format!(
+                    "{} cameras, but meta.toml lists {}",
+                    rig.cameras.len(),
+                    meta.cameras.len()
+                ),
+            ));
+        }
+        for (i, (c, m)) in rig.cameras.iter().zip(&meta.cameras).enumerate() {
+            if c.width != m.width || c.height != m.height {
+                return Err(Error::invalid(
+                    &rig_path,
+                    format!("camera[{i}]"),
+                    format!(
+                        "image {}×{} does not match meta.toml's {}×{}",
+                        c.width, c.height, m.width, m.height
+                    ),
+                ));
+            }
+        }
+        let subject = Subject::load(&obs_dir.join(&meta.subject), &meta.markers)?;
+        let (observations, warnings) =
+            Observations::load(&obs_dir.join("detections.csv"), meta.frames, meta.cameras.len())?;
+        Ok(ObservedSequence {
+            meta,
+            rig,
+            subject,
+            observations,
+            warnings,
+        })
+    }
+}
+
+/// A whole sequence in memory: what a tracker may read, and the truth.
+pub struct Sequence {
+    /// `observations/meta.toml`.
+    pub meta: Meta,
+    /// `observations/rig.toml`.
+    pub rig: Rig,
+    /// `observations/subject.xml`: the nominal subject model (MJCF).
+    pub subject_xml: String,
+    /// qpos column names (root position, root quaternion w-first, joints).
+    pub pose_names: Vec<String>,
+    /// `observations/detections.csv`.
+    pub observations: Observations,
+    /// `truth/`.
+    pub truth: Truth,
+}
+
+impl ObservedSequence {
+    /// The sequence folder's `truth/`, read with this sequence's frames, cameras and markers.
+    pub fn load_truth(&self, dir: &Path) -> Result<Truth> {
+        Truth::load(
+            &dir.join("truth"),
+            self.meta.frames,
+            self.meta.cameras.len(),
+            &self.meta.markers,
+        )
+    }
+}
+
+/// A sequence folder under construction; dropped without [`Staging::commit`], it is removed.
+pub struct Staging {
+    tmp: PathBuf,
+    target: PathBuf,
+    done: bool,
+}
+
+impl Staging {
+    /// Checks that `target` can be written (an existing Trellis sequence there is replaced on
+    /// commit; any other non-empty folder is refused) and creates the temporary folder.
+    pub fn new(target: &Path) -> Result<Staging> {
+        if target.exists() {
+            let is_sequence = target.join("observations/meta.toml").is_file();
+            let empty = std::fs::read_dir(target)
+                .map(|mut d| d.next().is_none())
+                .unwrap_or(false);
+            if !is_sequence && !empty {
+                return Err(Error::invalid(
+                    target,
+                    "--out",
+                    "exists and is not a Trellis sequence folder; choose another",
+                ));
+            }
+        }
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "sequence".into());
+        let parent = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        for sub in ["observations", "truth"] {
+            std::fs::create_dir_all(tmp.join(sub)).map_err(|e| Error::io(target, e))?;
+        }
+        Ok(Staging {
+            tmp,
+            target: target.to_path_buf(),
+            done: false,
+        })
+    }
+
+    /// The folder under construction (for extra content such as `images/`).
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Writes the sequence into the temporary folder and moves it into place.
+    pub fn commit(mut self, seq: &Sequence) -> Result<()> {
+        write_into(&self.tmp, seq)?;
+        let io = |e| Error::io(&self.target, e);
+        if self.target.exists() {
+            let old = self.tmp.with_extension("old");
+            std::fs::rename(&self.target, &old).map_err(io)?;
+            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
+        }
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_dir_all(&self.tmp);
+        }
+    }
+}
+
+fn write_into(dir: &Path, seq: &Sequence) -> Result<()> {
+    let obs = dir.join("observations");
+    seq.meta.save(&obs.join("meta.toml"))?;
+    seq.rig.save(&obs.join("rig.toml"))?;
+    write_atomic(&obs.join("subject.xml"), seq.subject_xml.as_bytes())?;
+    seq.observations.save(&obs.join("detections.csv"))?;
+    seq.truth.save(
+        &dir.join("truth"),
+        &seq.meta.markers,
+        &seq.pose_names,
+        seq.rig.cameras.len(),
+    )
+}
