@@ -3,10 +3,12 @@
 //! detections, the rig and a nominal subject, as `trellis-model` types) and never sees truth.
 pub mod assign;
 pub mod association;
+pub mod calibrate;
 pub mod init;
 pub mod limbs;
 pub mod mht;
 pub mod predict;
+pub mod reconstruct;
 pub mod run;
 pub mod solver;
 pub mod spd;

@@ -1,0 +1,558 @@
+//! Subject calibration without an operator: the performer's stature, segment lengths and
+//! marker placement, estimated from tracked frames against the nominal model.
+//!
+//! A real performer never matches the model the tracker is given: a few percent in stature
+//! or in one segment, or a marker a centimetre off, moves projections by pixels, which at
+//! σ ≈ 1 px is enough to push detections out of their gates or onto a neighbour's label.
+//! Commercial systems calibrate from a range-of-motion trial with an operator; here the
+//! tracker's own labelled frames serve. The shape is
+//!
+//! * one overall scale s (every length of the body),
+//! * one factor 1 + g_b per body b that scales its segment — the offsets of its children, its
+//!   sites and its geoms, as [`Subject::perturbed`] does,
+//! * one offset o_m per marker (metres, in its body's frame),
+//!
+//! and it is fitted by alternating two steps over a set of labelled frames: each frame's pose
+//! solved for the current shape (the ordinary pose solver), then the shape by Gauss–Newton on
+//! the frames' reprojection residuals with the poses held (finite-difference Jacobians, one
+//! rebuilt model per parameter), under a Gaussian prior that says how far real people are
+//! from the model. Residuals are Huber-weighted so a mislabelled detection cannot drag the
+//! body. Parameters the frames do not constrain stay at the prior's mean.
+use crate::solver::{Observation, PoseSolver, Prior, SolverConfig};
+use nalgebra::{DMatrix, DVector, Vector3};
+use trellis_model::{Rig, Subject};
+
+/// How the body may differ from the nominal model, and how the fit runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CalibrationConfig {
+    /// Detection noise σ (px) that whitens the residuals.
+    pub sigma_px: f64,
+    /// Residuals beyond this many σ count linearly (Huber), not quadratically.
+    pub huber_sigma: f64,
+    /// Prior std of ln(scale): how far in stature a performer may be from the model (0.08 ≈
+    /// 1.60–1.88 m at one std for a 1.74 m model).
+    pub scale_sd: f64,
+    /// Prior std of each segment's relative length change.
+    pub segment_sd: f64,
+    /// Prior std (m) of each marker's offset from its nominal site, per axis.
+    pub offset_sd_m: f64,
+    /// Alternations of pose and shape.
+    pub rounds: usize,
+}
+
+impl Default for CalibrationConfig {
+    fn default() -> Self {
+        CalibrationConfig {
+            sigma_px: 1.0,
+            huber_sigma: 3.0,
+            scale_sd: 0.08,
+            segment_sd: 0.04,
+            offset_sd_m: 0.012,
+            rounds: 8,
+        }
+    }
+}
+
+/// A body shape relative to the nominal subject.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyShape {
+    /// Overall scale of every length.
+    pub scale: f64,
+    /// Per body (MuJoCo body index), its segment's relative length change g_b.
+    pub segments: Vec<f64>,
+    /// Per marker, its offset (m) from the nominal site, in its body's frame.
+    pub offsets: Vec<Vector3<f64>>,
+}
+
+impl BodyShape {
+    /// The nominal model itself.
+    pub fn nominal(subject: &Subject) -> BodyShape {
+        BodyShape {
+            scale: 1.0,
+            segments: vec![0.0; subject.model.ffi().nbody as usize],
+            offsets: vec![Vector3::zeros(); subject.n_markers()],
+        }
+    }
+
+    /// Only an overall scale.
+    pub fn scaled(subject: &Subject, scale: f64) -> BodyShape {
+        BodyShape {
+            scale,
+            ..BodyShape::nominal(subject)
+        }
+    }
+
+    /// The nominal subject with this shape.
+    pub fn apply(&self, nominal: &Subject) -> Subject {
+        nominal.perturbed(self.scale, &self.segments, &self.offsets)
+    }
+
+    /// The stature this shape gives the nominal subject (m): the model's standing height
+    /// times the scale, and times the leg, trunk and neck segments' factors along the way.
+    pub fn stature(&self, nominal: &Subject) -> f64 {
+        standing_height(&self.apply(nominal))
+    }
+}
+
+/// Height (m) of the highest point of the subject's geoms in its zero pose with the feet on
+/// the floor: the stature of the model.
+pub fn standing_height(subject: &Subject) -> f64 {
+    let mut d = subject.data();
+    subject.set_pose(&mut d, &subject.zero_pose(0.0, 0.0, 0.0));
+    let shapes = subject.shapes(&d);
+    // Every shape is centrally symmetric about its centre, so its top is as far above the
+    // centre as its bottom is below.
+    let (lo, hi) = shapes.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+        let bottom = s.lowest_z();
+        (lo.min(bottom), hi.max(2.0 * s.centre.z - bottom))
+    });
+    hi - lo
+}
+
+/// One labelled frame: the detections given to markers, and the pose solved for them.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    /// The frame's pose (updated by the fit).
+    pub qpos: Vec<f64>,
+    /// Its labelled detections.
+    pub obs: Vec<Observation>,
+}
+
+/// The parameters of the shape fit, as indices into one vector: ln s, then the free segments,
+/// then three per marker.
+struct Layout {
+    /// Bodies whose segment factor is fitted (their factor moves some marker).
+    segments: Vec<usize>,
+    markers: usize,
+}
+
+impl Layout {
+    fn new(subject: &Subject) -> Layout {
+        let model = &subject.model;
+        let parent: Vec<usize> = model.body_parentid().iter().map(|&p| p as usize).collect();
+        let nbody = parent.len();
+        // A body's factor moves its own markers and, through its children's offsets, every
+        // marker below them.
+        let carries = |b: usize| {
+            (0..subject.n_markers()).any(|m| {
+                let mut x = subject.marker_bodies[m];
+                if x == b {
+                    return true;
+                }
+                while x != 0 {
+                    if parent[x] == b {
+                        return true;
+                    }
+                    x = parent[x];
+                }
+                false
+            })
+        };
+        Layout {
+            segments: (1..nbody).filter(|&b| carries(b)).collect(),
+            markers: subject.n_markers(),
+        }
+    }
+
+    fn len(&self) -> usize {
+        1 + self.segments.len() + 3 * self.markers
+    }
+
+    fn vector(&self, shape: &BodyShape) -> DVector<f64> {
+        let mut v = DVector::zeros(self.len());
+        v[0] = shape.scale.ln();
+        for (i, &b) in self.segments.iter().enumerate() {
+            v[1 + i] = shape.segments[b];
+        }
+        for m in 0..self.markers {
+            for a in 0..3 {
+                v[1 + self.segments.len() + 3 * m + a] = shape.offsets[m][a];
+            }
+        }
+        v
+    }
+
+    fn shape(&self, v: &DVector<f64>, nominal: &Subject) -> BodyShape {
+        let mut s = BodyShape::nominal(nominal);
+        s.scale = v[0].exp();
+        for (i, &b) in self.segments.iter().enumerate() {
+            s.segments[b] = v[1 + i];
+        }
+        for m in 0..self.markers {
+            s.offsets[m] = Vector3::from_fn(|a, _| v[1 + self.segments.len() + 3 * m + a]);
+        }
+        s
+    }
+
+    /// Prior std of every parameter.
+    fn prior_sd(&self, cfg: &CalibrationConfig) -> DVector<f64> {
+        let mut sd = DVector::from_element(self.len(), cfg.offset_sd_m);
+        sd[0] = cfg.scale_sd;
+        for i in 0..self.segments.len() {
+            sd[1 + i] = cfg.segment_sd;
+        }
+        sd
+    }
+}
+
+/// Whitened residuals (2 per observation) of `samples` under `subject`; an observation whose
+/// marker falls behind its camera gets a large residual.
+fn residuals(subject: &Subject, rig: &Rig, samples: &[Sample], sigma: f64) -> Vec<f64> {
+    // MuJoCo data belongs to one model: each shape needs its own.
+    let mut data = subject.data();
+    let mut out = Vec::new();
+    for s in samples {
+        subject.set_pose(&mut data, &s.qpos);
+        let markers = subject.markers(&data);
+        for o in &s.obs {
+            match rig.cameras[o.camera].project(&markers[o.marker]) {
+                Some(u) => {
+                    out.push((u.x - o.z.x) / sigma);
+                    out.push((u.y - o.z.y) / sigma);
+                }
+                None => {
+                    out.push(1e3);
+                    out.push(1e3);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Huber weights of whitened residual pairs (one weight per observation, applied to both).
+fn huber(r: &[f64], k: f64) -> Vec<f64> {
+    r.chunks(2)
+        .flat_map(|p| {
+            let n = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            let w = if n <= k { 1.0 } else { k / n };
+            [w, w]
+        })
+        .collect()
+}
+
+/// Fits the shape to `samples` from `start`; the samples' poses are refined along with it and
+/// come back solved for the returned shape.
+pub fn calibrate(
+    nominal: &Subject,
+    rig: &Rig,
+    samples: &mut [Sample],
+    start: &BodyShape,
+    cfg: &CalibrationConfig,
+) -> BodyShape {
+    let layout = Layout::new(nominal);
+    let sd = layout.prior_sd(cfg);
+    let mut theta = layout.vector(start);
+    let solver_cfg = SolverConfig {
+        sigma_px: cfg.sigma_px,
+        ..SolverConfig::default()
+    };
+    solve_poses(&layout.shape(&theta, nominal).apply(nominal), rig, samples, &solver_cfg);
+    for _ in 0..cfg.rounds {
+        if !joint_step(nominal, rig, samples, &layout, &mut theta, &sd, cfg) {
+            break;
+        }
+    }
+    layout.shape(&theta, nominal)
+}
+
+/// Each sample's pose solved for `subject`, from its current pose, with a weak prior there so
+/// a frame with few detections cannot wander.
+fn solve_poses(subject: &Subject, rig: &Rig, samples: &mut [Sample], cfg: &SolverConfig) {
+    let mut solver = PoseSolver::new(subject);
+    let std: Vec<f64> = (0..subject.nv).map(|d| if d < 3 { 0.5 } else { 1.0 }).collect();
+    for s in samples.iter_mut() {
+        let prior = Prior::diagonal(s.qpos.clone(), &std);
+        s.qpos = solver
+            .solve(subject, &rig.cameras, &s.obs, Some(&prior), &s.qpos, cfg)
+            .qpos;
+    }
+}
+
+/// The robust cost: Huber over the whitened residual pairs plus the shape prior.
+fn robust_cost(r: &[f64], theta: &DVector<f64>, sd: &DVector<f64>, k: f64) -> f64 {
+    let data: f64 = r
+        .chunks(2)
+        .map(|p| {
+            let e = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            if e <= k {
+                0.5 * e * e
+            } else {
+                k * e - 0.5 * k * k
+            }
+        })
+        .sum();
+    data + theta
+        .iter()
+        .zip(sd.iter())
+        .map(|(t, s)| 0.5 * (t / s).powi(2))
+        .sum::<f64>()
+}
+
+/// One Gauss–Newton step of shape and poses together (a bundle adjustment whose "cameras" are
+/// the frames' poses): Jacobians by finite differences — a rebuilt model per scale or segment
+/// parameter, one per axis for all marker offsets at once (each offset moves only its own
+/// marker), one kinematics pass per frame and tangent dof for the poses — the poses eliminated
+/// frame by frame (Schur complement), the step halved until the robust cost decreases.
+/// Returns whether a step was taken.
+fn joint_step(
+    nominal: &Subject,
+    rig: &Rig,
+    samples: &mut [Sample],
+    layout: &Layout,
+    theta: &mut DVector<f64>,
+    sd: &DVector<f64>,
+    cfg: &CalibrationConfig,
+) -> bool {
+    let n = layout.len();
+    let h = 1e-6;
+    let subject = layout.shape(theta, nominal).apply(nominal);
+    let eval = |t: &DVector<f64>, samples: &[Sample]| {
+        residuals(&layout.shape(t, nominal).apply(nominal), rig, samples, cfg.sigma_px)
+    };
+    let r0 = residuals(&subject, rig, samples, cfg.sigma_px);
+    let w = huber(&r0, cfg.huber_sigma);
+    let m = r0.len();
+    // Shape Jacobian (all rows).
+    let mut jt = DMatrix::zeros(m, n);
+    let nseg = 1 + layout.segments.len();
+    for p in 0..nseg {
+        let mut t = theta.clone();
+        t[p] += h;
+        let r = eval(&t, samples);
+        for i in 0..m {
+            jt[(i, p)] = (r[i] - r0[i]) / h;
+        }
+    }
+    let marker_of_row: Vec<usize> = samples
+        .iter()
+        .flat_map(|s| s.obs.iter().flat_map(|o| [o.marker, o.marker]))
+        .collect();
+    for a in 0..3 {
+        let mut t = theta.clone();
+        for k in 0..layout.markers {
+            t[nseg + 3 * k + a] += h;
+        }
+        let r = eval(&t, samples);
+        for i in 0..m {
+            jt[(i, nseg + 3 * marker_of_row[i] + a)] = (r[i] - r0[i]) / h;
+        }
+    }
+    // Reduced system over the shape, with every frame's pose eliminated.
+    let nv = subject.nv;
+    let mut hred = DMatrix::zeros(n, n);
+    let mut gred = DVector::zeros(n);
+    for p in 0..n {
+        let info = 1.0 / (sd[p] * sd[p]);
+        hred[(p, p)] += info;
+        gred[p] += info * theta[p];
+    }
+    let mut frame_blocks = Vec::with_capacity(samples.len());
+    let mut row = 0;
+    for s in samples.iter() {
+        let rows = 2 * s.obs.len();
+        let one = std::slice::from_ref(s);
+        // Pose Jacobian of this frame by tangent finite differences.
+        let mut jq = DMatrix::zeros(rows, nv);
+        for d in 0..nv {
+            let mut dq = vec![0.0; nv];
+            dq[d] = h;
+            let mut q = s.qpos.clone();
+            subject.integrate(&mut q, &dq);
+            let moved = Sample {
+                qpos: q,
+                obs: s.obs.clone(),
+            };
+            let r = residuals(&subject, rig, std::slice::from_ref(&moved), cfg.sigma_px);
+            for i in 0..rows {
+                jq[(i, d)] = (r[i] - r0[row + i]) / h;
+            }
+        }
+        let _ = one;
+        let wf = DVector::from_column_slice(&w[row..row + rows]);
+        let rf = DVector::from_column_slice(&r0[row..row + rows]);
+        let jtf = jt.rows(row, rows);
+        let wjq = DMatrix::from_fn(rows, nv, |i, j| wf[i] * jq[(i, j)]);
+        let mut a = jq.transpose() * &wjq;
+        for d in 0..nv {
+            // A little damping keeps unseen dofs (no detection moves them) invertible.
+            a[(d, d)] += 1e-6 + 1e-3 * a[(d, d)];
+        }
+        let b = wjq.transpose() * jtf; // nv × n
+        let g = wjq.transpose() * &rf; // nv
+        let wr = rf.component_mul(&wf);
+        hred += jtf.transpose() * DMatrix::from_fn(rows, n, |i, j| wf[i] * jtf[(i, j)]);
+        gred += jtf.transpose() * &wr;
+        let Some(chol) = a.cholesky() else {
+            return false;
+        };
+        let ainv_b = chol.solve(&b);
+        let ainv_g = chol.solve(&g);
+        hred -= b.transpose() * &ainv_b;
+        gred -= b.transpose() * &ainv_g;
+        frame_blocks.push((ainv_b, ainv_g));
+        row += rows;
+    }
+    let Some(dtheta) = hred.cholesky().map(|c| -c.solve(&gred)) else {
+        return false;
+    };
+    let dq: Vec<DVector<f64>> = frame_blocks.iter().map(|(ab, ag)| -(ag + ab * &dtheta)).collect();
+    let c0 = robust_cost(&r0, theta, sd, cfg.huber_sigma);
+    let mut alpha = 1.0;
+    for _ in 0..8 {
+        let t = &*theta + alpha * &dtheta;
+        let trial: Vec<Sample> = samples
+            .iter()
+            .zip(&dq)
+            .map(|(s, d)| {
+                let mut q = s.qpos.clone();
+                let step: Vec<f64> = d.iter().map(|v| alpha * v).collect();
+                subject.integrate(&mut q, &step);
+                subject.clamp_to_limits(&mut q);
+                Sample {
+                    qpos: q,
+                    obs: s.obs.clone(),
+                }
+            })
+            .collect();
+        if robust_cost(&eval(&t, &trial), &t, sd, cfg.huber_sigma) < c0 {
+            *theta = t;
+            samples.clone_from_slice(&trial);
+            return true;
+        }
+        alpha *= 0.5;
+    }
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Point3;
+
+    fn rng(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    fn normal(r: &mut impl FnMut() -> f64) -> f64 {
+        (-2.0 * (1.0 - r()).ln()).sqrt() * (std::f64::consts::TAU * r()).cos()
+    }
+
+    /// Frames of a known body in varied poses seen by a ring of cameras, with σ = 0.5 px noise
+    /// and every marker labelled right.
+    fn frames(truth: &Subject, rig: &Rig, n: usize, r: &mut impl FnMut() -> f64) -> Vec<(Vec<f64>, Vec<Observation>)> {
+        let mut d = truth.data();
+        (0..n)
+            .map(|_| {
+                let mut q = truth.a_pose(r() - 0.5, r() - 0.5, r() * std::f64::consts::TAU);
+                for j in &truth.joints {
+                    let (lo, hi) = (j.range[0], j.range[1]);
+                    let mid = 0.5 * (lo + hi);
+                    q[j.qpos] = (mid + 0.35 * (hi - lo) * (r() - 0.5)).clamp(lo, hi);
+                }
+                truth.set_pose(&mut d, &q);
+                let markers = truth.markers(&d);
+                let mut obs = Vec::new();
+                for (c, cam) in rig.cameras.iter().enumerate() {
+                    for (m, p) in markers.iter().enumerate() {
+                        if let Some(z) = cam.project(p).filter(|z| cam.in_image(z)) {
+                            obs.push(Observation {
+                                marker: m,
+                                camera: c,
+                                z: z + nalgebra::Vector2::new(0.5 * normal(r), 0.5 * normal(r)),
+                            });
+                        }
+                    }
+                }
+                (q, obs)
+            })
+            .collect()
+    }
+
+    /// A performer 6% taller than the model, with segments up to ±4% and markers up to 1 cm
+    /// off, seen in 30 frames by four cameras with 0.5 px noise: starting from the nominal
+    /// model (and poses solved for it, 4.5 px RMS), the fit leaves the reprojection error at
+    /// the noise level (2D RMS 0.5·√2 ≈ 0.71 px), puts every marker within 6 mm of the truth in
+    /// 3D (2.9 mm measured) and recovers the stature within 1% (0.4% measured: the top of the
+    /// head carries no marker).
+    #[test]
+    fn a_known_body_is_recovered_from_labelled_frames() {
+        let nominal = Subject::humanoid("fullbody").unwrap();
+        let mut r = rng(11);
+        let layout = Layout::new(&nominal);
+        let mut truth_shape = BodyShape::scaled(&nominal, 1.06);
+        for &b in &layout.segments {
+            truth_shape.segments[b] = 0.04 * (2.0 * r() - 1.0);
+        }
+        for o in &mut truth_shape.offsets {
+            *o = Vector3::new(
+                0.01 * (2.0 * r() - 1.0),
+                0.01 * (2.0 * r() - 1.0),
+                0.01 * (2.0 * r() - 1.0),
+            );
+        }
+        let truth = truth_shape.apply(&nominal);
+        let rig = Rig::ring(4, 4.0, 2.2, Point3::new(0.0, 0.0, 1.0), 1280, 960, 60f64.to_radians());
+        let data = frames(&truth, &rig, 30, &mut r);
+        // Start from the nominal body: poses solved for it from the true poses' neighbourhood.
+        let mut samples: Vec<Sample> = data
+            .iter()
+            .map(|(q, obs)| Sample {
+                qpos: q.clone(),
+                obs: obs.clone(),
+            })
+            .collect();
+        let mut solver = PoseSolver::new(&nominal);
+        let cfg = CalibrationConfig {
+            sigma_px: 0.5,
+            rounds: 6,
+            ..CalibrationConfig::default()
+        };
+        let scfg = SolverConfig {
+            sigma_px: 0.5,
+            ..SolverConfig::default()
+        };
+        let rms = |subject: &Subject, samples: &[Sample]| {
+            let r = residuals(subject, &rig, samples, 1.0);
+            (r.iter().map(|v| v * v).sum::<f64>() / (r.len() / 2) as f64).sqrt()
+        };
+        for s in &mut samples {
+            s.qpos = solver.solve(&nominal, &rig.cameras, &s.obs, None, &s.qpos, &scfg).qpos;
+        }
+        let before = rms(&nominal, &samples);
+        let shape = calibrate(&nominal, &rig, &mut samples, &BodyShape::nominal(&nominal), &cfg);
+        let after = rms(&shape.apply(&nominal), &samples);
+        assert!(before > 4.0, "premise: the nominal body misfits ({before:.2} px)");
+        assert!(
+            after < 0.8,
+            "residual after calibration {after:.3} px (noise 0.5 px per axis)"
+        );
+        let (st, st_true) = (shape.stature(&nominal), truth_shape.stature(&nominal));
+        assert!(
+            (st / st_true - 1.0).abs() < 0.01,
+            "stature {st:.4} m, truth {st_true:.4} m"
+        );
+        // The fitted body at its solved poses puts every marker where the true one was.
+        let fitted = shape.apply(&nominal);
+        let (mut dt, mut df) = (truth.data(), fitted.data());
+        let mut worst: f64 = 0.0;
+        for ((q, _), sample) in data.iter().zip(&samples) {
+            truth.set_pose(&mut dt, q);
+            fitted.set_pose(&mut df, &sample.qpos);
+            for (x, y) in truth.markers(&dt).iter().zip(&fitted.markers(&df)) {
+                worst = worst.max((x - y).norm());
+            }
+        }
+        assert!(
+            worst < 0.006,
+            "worst 3D marker error of the fitted body {:.1} mm",
+            1e3 * worst
+        );
+    }
+}
