@@ -10,6 +10,7 @@ pub mod mht;
 pub mod predict;
 pub mod reconstruct;
 pub mod run;
+pub mod sensor;
 pub mod solver;
 pub mod spd;
 pub mod visibility;
