@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 mod cli;
 mod demo;
+mod dev;
 
 #[derive(Parser)]
 #[command(
@@ -37,6 +38,12 @@ enum Command {
     /// where they disagree, the trellis of hypothesis paths) and a small accuracy-against-cameras
     /// sweep, into DIR/figures/ as SVG and PNG.
     Demo(demo::DemoArgs),
+    /// Developer tools: look inside tracking runs with the simulator's truth beside them.
+    ///
+    /// Not listed by `trellis --help` (users never need them); docs/dev-tools.md shows a use
+    /// of each.
+    #[command(hide = true)]
+    Dev(dev::DevArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +54,7 @@ fn main() -> ExitCode {
         Command::Score(args) => cli::score(args),
         Command::Stats(args) => cli::stats(args),
         Command::Demo(args) => demo::demo(args),
+        Command::Dev(args) => dev::run(args),
         // A failed regression check is exit code 1; bad input stays 2.
         Command::Bench(args) => match cli::bench(args) {
             Ok(true) => Ok(()),

@@ -1,36 +1,55 @@
-//! Developer view of the trellis around a frame: `cargo run --release -p trellis-tracker
-//! --example hyps -- SEQDIR FROM TO MARKER...` prints, for each frame in FROM..=TO, every
-//! retained hypothesis: its parent and score, the 3D error of the named markers against the
-//! truth and the detection each took per camera, its likelihood at the solved pose (σ = 1 px,
-//! no prediction spread) with the named markers' terms, and the error of its prediction.
-//! HY_DETAIL=1 adds, per camera and named marker, P_D, the residual, the term, and the body
-//! parts its ray to the camera passes within 3 cm of (what hides it).
+//! `trellis dev hyps`: the trellis around a frame, hypothesis by hypothesis — how the toe/ankle
+//! readings of docs/experiments.md were seen to stay among the kept hypotheses, and what
+//! each one's likelihood charges it for.
+use super::{check_frame, Labelled, TrackerFlags};
+use anyhow::{bail, Context, Result};
 use mujoco_rs::prelude::MjtObjBase;
 use std::path::PathBuf;
-use trellis_model::ObservedSequence;
-use trellis_tracker::visibility::VisibilityModel;
-use trellis_tracker::{Tracker, TrackerConfig};
 
-fn main() {
-    let a: Vec<String> = std::env::args().collect();
-    let dir = PathBuf::from(&a[1]);
-    let (from, to): (usize, usize) = (a[2].parse().unwrap(), a[3].parse().unwrap());
-    let seq = ObservedSequence::load(&dir).unwrap();
-    let names = seq.subject.marker_names.clone();
-    let want: Vec<usize> = a[4..]
+#[derive(clap::Args)]
+pub struct Args {
+    /// Sequence folder written by `trellis simulate` (its truth/ gives the true pose).
+    pub seqdir: PathBuf,
+    /// First frame to print.
+    #[arg(long, value_name = "FROM")]
+    pub from: usize,
+    /// Last frame to print (inclusive) [default: FROM].
+    #[arg(long, value_name = "TO")]
+    pub to: Option<usize>,
+    /// Markers to break down (names of the sequence's marker set, e.g. RTOE RANK).
+    #[arg(value_name = "MARKER", required = true)]
+    pub markers: Vec<String>,
+    /// Also print, per camera and named marker, P_D, the residual, the likelihood term and
+    /// the body parts its ray to the camera passes within 3 cm of (what hides it).
+    #[arg(long)]
+    pub detail: bool,
+    #[command(flatten)]
+    pub tracker: TrackerFlags,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let seq = Labelled::load(&args.seqdir)?;
+    let names = seq.names();
+    let (from, to) = (args.from, args.to.unwrap_or(args.from));
+    check_frame("--from", from, seq.seq.meta.frames, &args.seqdir)?;
+    check_frame("--to", to, seq.seq.meta.frames, &args.seqdir)?;
+    if to < from {
+        bail!("--to {to} is before --from {from}");
+    }
+    let want: Vec<usize> = args
+        .markers
         .iter()
-        .map(|n| names.iter().position(|m| m == n).unwrap())
-        .collect();
-    let truth: Vec<Vec<f64>> = std::fs::read_to_string(dir.join("truth/pose.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').skip(1).map(|v| v.parse().unwrap()).collect())
-        .collect();
-    let frames = seq.observations.frames.clone();
-    let detail = std::env::var("HY_DETAIL").is_ok();
-    let rig = seq.rig.clone();
-    let mut tr = Tracker::new(seq.subject, seq.rig, TrackerConfig::default(), seq.meta.fps);
+        .map(|n| {
+            names
+                .iter()
+                .position(|m| m == n)
+                .with_context(|| format!("MARKER `{n}`: not in the marker set ({})", names.join(", ")))
+        })
+        .collect::<Result<_>>()?;
+    let frames = seq.frames();
+    let rig = &seq.seq.rig;
+    let vis = args.tracker.visibility_model();
+    let mut tr = seq.tracker(args.tracker.config())?;
     for (k, f) in frames.iter().enumerate().take(to + 1) {
         tr.push(&f.cameras);
         if k < from {
@@ -38,7 +57,7 @@ fn main() {
         }
         let s = tr.subject();
         let mut d = s.data();
-        s.set_pose(&mut d, &truth[k]);
+        s.set_pose(&mut d, &seq.truth.poses[k]);
         let tm = s.markers(&d);
         println!("frame {k}");
         for (i, h) in tr.hypotheses(k).iter().enumerate() {
@@ -65,8 +84,8 @@ fn main() {
                     )
                 })
                 .collect();
-            // The likelihood's terms per marker (seen: ln P_D + Gaussian, σ = 1 px; missed: ln(1 − P_D)).
-            let vis = VisibilityModel::default();
+            // The likelihood's terms per marker (seen: ln P_D + Gaussian, σ = 1 px; missed:
+            // ln(1 − P_D)).
             let shapes = s.shapes(&d);
             let mut ll = 0.0;
             let mut terms = vec![0.0; names.len()];
@@ -80,11 +99,11 @@ fn main() {
                     let t = match det {
                         Some(q) => {
                             let r = frames[k].cameras[c][q] - u;
-                            pd.ln() - 0.5 * r.norm_squared() - (std::f64::consts::TAU).ln()
+                            pd.ln() - 0.5 * r.norm_squared() - std::f64::consts::TAU.ln()
                         }
                         None => (1.0 - pd).ln(),
                     };
-                    if detail && want.contains(&mk) {
+                    if args.detail && want.contains(&mk) {
                         let resid = det.map_or("-".to_string(), |q| {
                             format!("{:.2} px", (frames[k].cameras[c][q] - u).norm())
                         });
@@ -93,7 +112,8 @@ fn main() {
                             names[mk]
                         );
                         // The parts the ray to the camera passes within 3 cm of.
-                        for sh in shapes.iter().filter(|sh| sh.clearance(&m[mk], &cam.centre()) < 0.03) {
+                        let centre = cam.centre();
+                        for sh in shapes.iter().filter(|sh| sh.clearance(&m[mk], &centre) < 0.03) {
                             let own = if sh.body == s.marker_bodies[mk] {
                                 " (its own)"
                             } else {
@@ -102,7 +122,7 @@ fn main() {
                             println!(
                                 "         body {}{own}: clearance {:.1} mm",
                                 s.model.id_to_name(MjtObjBase::mjOBJ_BODY, sh.body).unwrap_or("?"),
-                                1e3 * sh.clearance(&m[mk], &cam.centre())
+                                1e3 * sh.clearance(&m[mk], &centre)
                             );
                         }
                     }
@@ -121,7 +141,7 @@ fn main() {
                 }
                 None => vec![],
             };
-            let detail: Vec<String> = want.iter().map(|&w| format!("{}:{:.2}", names[w], terms[w])).collect();
+            let named: Vec<String> = want.iter().map(|&w| format!("{}:{:.2}", names[w], terms[w])).collect();
             println!(
                 "  {i} <- {:?} {:8.2}  {}  merged {}  ll {:.2} ({}) pred err [{}]",
                 h.parent,
@@ -129,9 +149,10 @@ fn main() {
                 parts.join("  "),
                 h.merged.len(),
                 ll,
-                detail.join(" "),
+                named.join(" "),
                 pred_err.join(",")
             );
         }
     }
+    Ok(())
 }
