@@ -2,16 +2,16 @@
 //! the first frames wherever it starts and however it faces, and finds it again after a camera
 //! drops out or the subject leaves the view for a second. The sequences are the simulator's
 //! (`scenes/paper.toml`); the truth is read only to build the disturbances and to score.
-use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
+use trellis_model::truth::Label;
 use trellis_model::FrameResult;
 use trellis_model::ObservedSequence;
+use trellis_model::Truth;
 use trellis_tracker::{Tracker, TrackerConfig};
 
-/// (frame, camera, detection) → truth label ("FA" for a false alarm).
-type Truth = HashMap<(usize, usize, usize), String>;
-
+/// Simulates `seconds` of `scenes/paper.toml` with `seed` into `dir`; returns what the tracker
+/// may read and the truth, both through the model's readers.
 fn simulate(dir: &Path, seed: u64, seconds: f64) -> (ObservedSequence, Truth) {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
     let o = Command::new(env!("CARGO_BIN_EXE_trellis"))
@@ -21,17 +21,9 @@ fn simulate(dir: &Path, seed: u64, seconds: f64) -> (ObservedSequence, Truth) {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let truth = std::fs::read_to_string(dir.join("truth/labels.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<&str> = l.split(',').collect();
-            let key = (v[0].parse().unwrap(), v[1].parse().unwrap(), v[2].parse().unwrap());
-            (key, v[3].to_string())
-        })
-        .collect();
-    (ObservedSequence::load(dir).unwrap(), truth)
+    let seq = ObservedSequence::load(dir).unwrap();
+    let truth = seq.load_truth(dir).unwrap();
+    (seq, truth)
 }
 
 /// Tracks `frames` (the sequence in `dir`, perhaps disturbed) with the default tracker; returns
@@ -49,16 +41,19 @@ fn track(dir: &Path, frames: &[Vec<Vec<nalgebra::Point2<f64>>>]) -> (Vec<FrameRe
 
 /// Fraction of the detections of frames `range` labelled as the truth labels them (a merged
 /// blob counts as right under either of its markers).
-fn accuracy(seq: &ObservedSequence, truth: &Truth, out: &[FrameResult], range: std::ops::Range<usize>) -> f64 {
-    let names = &seq.subject.marker_names;
+fn accuracy(truth: &Truth, out: &[FrameResult], range: std::ops::Range<usize>) -> f64 {
     let (mut ok, mut n) = (0, 0);
-    for ((f, c, d), t) in truth {
-        if !range.contains(f) {
-            continue;
+    for f in range {
+        for (c, dets) in truth.labels[f].iter().enumerate() {
+            for (d, t) in dets.iter().enumerate() {
+                let got = out[f].labels[c][d];
+                ok += match t {
+                    Label::FalseAlarm => got.is_none(),
+                    Label::Markers(ms) => got.is_some_and(|m| ms.contains(&m)),
+                } as usize;
+                n += 1;
+            }
         }
-        let got = out[*f].labels[*c][*d].map_or("FA", |m| names[m].as_str());
-        ok += (t == got || (t != "FA" && t.split('+').any(|x| x == got))) as usize;
-        n += 1;
     }
     ok as f64 / n as f64
 }
@@ -71,19 +66,11 @@ fn the_subject_is_found_wherever_it_starts_and_however_it_faces() {
         let dir = tmp.path().join(format!("seq{seed}"));
         let (seq, truth) = simulate(&dir, seed, 1.5);
         // Premise: where the truth starts (root position and heading).
-        let first = std::fs::read_to_string(dir.join("truth/pose.csv")).unwrap();
-        let q: Vec<f64> = first
-            .lines()
-            .nth(1)
-            .unwrap()
-            .split(',')
-            .skip(1)
-            .map(|v| v.parse().unwrap())
-            .collect();
+        let q = &truth.poses[0];
         starts.push((q[0], q[1], 2.0 * q[6].atan2(q[3])));
         let frames: Vec<_> = seq.observations.frames.iter().map(|f| f.cameras.clone()).collect();
         let (out, _) = track(&dir, &frames);
-        let acc = accuracy(&seq, &truth, &out, 0..frames.len());
+        let acc = accuracy(&truth, &out, 0..frames.len());
         assert!(acc > 0.98, "seed {seed}: {acc:.4} of the first 1.5 s labelled right");
     }
     let spread = |f: fn(&(f64, f64, f64)) -> f64| {
@@ -116,7 +103,7 @@ fn the_subject_is_found_again_after_a_camera_drops_out_or_it_leaves_the_view() {
     // One second (25 frames) of trouble, then 3 s to score from 1 s after it ends.
     let gap = 75..100;
     let after = 125..n;
-    let undisturbed = accuracy(&seq, &truth, &track(&dir, &frames).0, after.clone());
+    let undisturbed = accuracy(&truth, &track(&dir, &frames).0, after.clone());
     assert!(
         undisturbed > 0.99,
         "premise: the undisturbed sequence tracks ({undisturbed:.4})"
@@ -125,7 +112,7 @@ fn the_subject_is_found_again_after_a_camera_drops_out_or_it_leaves_the_view() {
     // Camera 1 sends nothing for a second.
     let mut dropped = frames.clone();
     dropped[gap.clone()].iter_mut().for_each(|f| f[1].clear());
-    let acc = accuracy(&seq, &truth, &track(&dir, &dropped).0, after.clone());
+    let acc = accuracy(&truth, &track(&dir, &dropped).0, after.clone());
     assert!(
         acc > 0.98,
         "after camera 1 dropped out: {acc:.4} (undisturbed {undisturbed:.4})"
@@ -138,7 +125,7 @@ fn the_subject_is_found_again_after_a_camera_drops_out_or_it_leaves_the_view() {
             let mut d = 0;
             dets.retain(|_| {
                 d += 1;
-                truth.get(&(k, c, d - 1)).map(String::as_str) == Some("FA")
+                truth.labels[k][c][d - 1] == Label::FalseAlarm
             });
         }
     }
@@ -157,7 +144,7 @@ fn the_subject_is_found_again_after_a_camera_drops_out_or_it_leaves_the_view() {
     );
     // When it is back (here, a second later, in another pose), it is found facing the right way:
     // a symmetric marker set also fits the subject read facing backwards.
-    let acc = accuracy(&seq, &truth, &out, after);
+    let acc = accuracy(&truth, &out, after);
     assert!(
         acc > 0.98,
         "after the subject was out of view: {acc:.4} (undisturbed {undisturbed:.4})"

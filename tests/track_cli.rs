@@ -1,5 +1,6 @@
-//! End-to-end tests of `trellis track` and `trellis score`: the result folder, a C3D file a
-//! real reader (Python's `c3d`) opens, the score's JSON keys, and bad input.
+//! End-to-end tests of `trellis track`, `trellis score` and `trellis dev`: the result folder,
+//! a C3D file a real reader (Python's `c3d`) opens, the score's JSON keys, bad input, and a
+//! developer tool that agrees with the score.
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -190,5 +191,67 @@ fn tracking_is_bit_identical_on_one_thread_and_on_four() {
         .zip(one.iter().zip(&four))
     {
         assert!(a == b, "{f} differs between 1 and 4 threads");
+    }
+}
+
+/// `trellis dev quick-eval` on a short sequence: its accuracy is the one `trellis score`
+/// gives the same tracker's result, over every detection; a bad path is exit code 2 with an
+/// error naming it. The developer tools stay out of `trellis --help`.
+#[test]
+fn dev_quick_eval_agrees_with_score_and_names_a_bad_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, res) = (tmp.path().join("seq"), tmp.path().join("res"));
+    let (seq_s, res_s) = (seq.to_str().unwrap(), res.to_str().unwrap());
+    ok(&trellis(&[
+        "simulate",
+        "--scene",
+        &scene(),
+        "--out",
+        seq_s,
+        "--duration",
+        "2",
+        "--seed",
+        "2",
+    ]));
+    ok(&trellis(&["track", seq_s, "--out", res_s]));
+    let o = trellis(&["score", res_s, "--truth", seq_s, "--json"]);
+    ok(&o);
+    let score: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let o = trellis(&["dev", "quick-eval", seq_s]);
+    ok(&o);
+    let out = String::from_utf8_lossy(&o.stdout);
+    // `SEQDIR: 0.9xxx (… ms/frame)` then `all: 0.9xxx (right of total detections)`.
+    let per_seq = out
+        .lines()
+        .find_map(|l| l.strip_prefix(&format!("{seq_s}: ")))
+        .unwrap_or_else(|| panic!("no line for the sequence in {out}"));
+    let acc: f64 = per_seq.split_whitespace().next().unwrap().parse().unwrap();
+    let want = score["detection_accuracy"].as_f64().unwrap();
+    assert!((acc - want).abs() < 6e-5, "quick-eval {acc}, score {want}");
+    assert!(acc > 0.9, "{out}");
+    let all = out.lines().find(|l| l.starts_with("all: ")).expect("a pooled line");
+    let detections = std::fs::read_to_string(seq.join("truth/labels.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(
+        all.ends_with(&format!(" of {detections} detections)")),
+        "{all}: expected {detections} detections"
+    );
+
+    let missing = tmp.path().join("no-such-sequence");
+    let o = trellis(&["dev", "quick-eval", missing.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(missing.to_str().unwrap()), "{err}");
+
+    let help = trellis(&["--help"]);
+    assert!(!String::from_utf8_lossy(&help.stdout).contains("\n  dev "));
+    let help = trellis(&["dev", "--help"]);
+    ok(&help);
+    let text = String::from_utf8_lossy(&help.stdout);
+    for tool in ["quick-eval", "away", "find-toe", "hyps", "diagnose", "vis-calib"] {
+        assert!(text.contains(tool), "`trellis dev --help` does not list {tool}: {text}");
     }
 }
