@@ -10,8 +10,8 @@
 //! The sequence is the simulator's, so its occlusions are geometrically right: `scenes/paper.toml`,
 //! seed 40, 4 s, where at frame 80 the right toe reappears in camera 0 beside the occluded
 //! right ankle. The test first checks that premise against the truth, so a change to the
-//! simulator that moves the moment fails with a clear message; `cargo run --release -p
-//! trellis-tracker --example find_toe -- SEQDIR...` lists such moments in other sequences.
+//! simulator that moves the moment fails with a clear message; `trellis dev find-toe
+//! SEQDIR...` (docs/dev-tools.md) lists such moments in other sequences.
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;

@@ -1,4 +1,4 @@
-//! Scoring a result folder against a sequence's truth (DESIGN §5): label accuracy over all
+//! Scoring a result folder against a sequence's truth (docs/bench.md, Metrics): label accuracy over all
 //! detections (false alarms included; a merged blob is right if labelled with any marker in
 //! it), marker recall, false-alarm rejection, frame accuracy, label swaps, 3D marker and joint
 //! angle RMSE, and speed.

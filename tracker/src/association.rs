@@ -2,7 +2,7 @@
 //! detections with a hypothesis's predicted markers.
 //!
 //! Per camera the cost matrix is rectangular: rows are the N markers, columns the Q detections
-//! followed by N "missed" columns, one per marker (DESIGN §1.3). Every detection is a false
+//! followed by N "missed" columns, one per marker (docs/tracker.md, step 3). Every detection is a false
 //! alarm by default, so assigning marker r to detection q costs
 //! `-ln(P_D(r) g(z_q; u_r, S_r)) + ln(λ_FA / A)`, leaving r unseen costs `-ln(1 - P_D(r))`,
 //! and every other missed column and every pair outside the χ² gate is forbidden. Each
