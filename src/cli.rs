@@ -185,13 +185,13 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = TrackerConfig::default().lag)]
     pub lag: usize,
     /// Expected false alarms per camera-frame the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().false_alarms)]
+    #[arg(long, default_value_t = TrackerConfig::default().association.false_alarms)]
     pub false_alarms: f64,
     /// Detection noise σ (px) the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().sigma_px)]
+    #[arg(long, default_value_t = TrackerConfig::default().solver.sigma_px)]
     pub noise: f64,
     /// Detection probability λ_D the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().detect_prob)]
+    #[arg(long, default_value_t = TrackerConfig::default().visibility.detect_prob)]
     pub detect_prob: f64,
     /// The paper's likelihood alone: no prior holding joints near the prediction.
     #[arg(long)]
@@ -207,18 +207,15 @@ pub struct TrackArgs {
 
 impl TrackArgs {
     pub fn config(&self) -> TrackerConfig {
-        TrackerConfig {
-            states: self.states.max(1),
-            hypotheses: self.hypotheses.max(1),
-            lag: self.lag,
-            false_alarms: self.false_alarms,
-            sigma_px: self.noise,
-            detect_prob: self.detect_prob,
-            prior: !self.no_prior,
-            prediction_covariance: !self.paper_covariance,
-            visibility_solve: !self.no_visibility_solve,
-            ..TrackerConfig::default()
-        }
+        let mut cfg = TrackerConfig::with_hypotheses(self.states.max(1), self.hypotheses.max(1));
+        cfg.lag = self.lag;
+        cfg.association.false_alarms = self.false_alarms;
+        cfg.solver.sigma_px = self.noise;
+        cfg.visibility.detect_prob = self.detect_prob;
+        cfg.motion.prior = !self.no_prior;
+        cfg.motion.prediction_covariance = !self.paper_covariance;
+        cfg.visibility_solve = !self.no_visibility_solve;
+        cfg
     }
 }
 

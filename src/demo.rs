@@ -38,9 +38,9 @@ const HALF_WINDOW: usize = 5;
 
 /// Tracks `seq` and keeps every frame's hypotheses for the figures.
 fn track_recording(seq: ObservedSequence, cfg: TrackerConfig, pb: &ProgressBar) -> (TrackRun, Recording) {
-    let mut recording = Recording { frames: Vec::new() };
+    let mut recording = Recording::default();
     let run = track_sequence_with(seq, cfg, &|| pb.inc(1), &mut |tracker: &Tracker| {
-        recording.frames = (0..tracker.frames()).map(|k| tracker.hypotheses(k)).collect();
+        recording = tracker.trellis();
     });
     (run, recording)
 }
@@ -83,11 +83,8 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     }
     write_results(&mht_dir, &mht.best, Some(&mht.online), &mht.subject, fps, &mht.summary)
         .with_context(|| format!("writing {}", mht_dir.display()))?;
-    let sht_cfg = TrackerConfig {
-        states: 1,
-        hypotheses: 1,
-        ..default.clone()
-    };
+    let mut sht_cfg = default.clone();
+    sht_cfg.set_hypotheses(1, 1);
     let sht = run_tracker(ObservedSequence::load(&dir)?, sht_cfg, true);
     write_results(&sht_dir, &sht.best, Some(&sht.online), &sht.subject, fps, &sht.summary)
         .with_context(|| format!("writing {}", sht_dir.display()))?;
@@ -125,7 +122,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         None => eprintln!("warning: no frame with two hypotheses that label it differently: no hypothesis figures"),
         Some(choice) => {
             let k = choice.frame;
-            let hyps = &recording.frames[k];
+            let hyps = recording.frame(k);
             println!(
                 "  frame {k} ({:.2} s): {} hypotheses, #2 at Δ log p = {:.2}; the final best path went through #{}{}",
                 k as f64 / fps,

@@ -115,11 +115,7 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let rtoe = names.iter().position(|m| m == "RTOE");
     let name = |l: Option<usize>| l.map_or("FA", |m| names[m].as_str());
 
-    let sht = TrackerConfig {
-        states: 1,
-        hypotheses: 1,
-        ..TrackerConfig::default()
-    };
+    let sht = TrackerConfig::with_hypotheses(1, 1);
     let [sht_k, sht_next, sht_end] = track(&seq, sht, d);
     // The paper's MHT (default I, J, no visibility solve).
     let paper = TrackerConfig {

@@ -4,7 +4,7 @@
 //! show the paper's point with our data: the tracker keeps alternatives it is unsure of, and
 //! the one that is best at the end need not be the one that looked best at the time.
 //!
-//! The inputs are what the tracker exposes ([`Hypothesis`], from `Tracker::hypotheses`), the
+//! The inputs are what the tracker exposes ([`Hypothesis`], from `Tracker::trellis`), the
 //! observations, the rig and the subject model; nothing here reads the truth, except the
 //! optional count of right labels printed under each hypothesis. The body's "shadow" is the
 //! model's silhouette at a pose: each capsule, sphere and ellipsoid projects to a convex
@@ -26,7 +26,7 @@ use trellis_model::subject::{Data, Subject};
 use trellis_model::FrameResult;
 use trellis_model::Label;
 use trellis_model::Rig;
-use trellis_tracker::Hypothesis;
+use trellis_tracker::{Hypothesis, Trellis};
 
 /// Size (px) of the camera-views figure, SVG and PNG alike.
 pub const CAMERA_VIEWS_SIZE: (u32, u32) = (1500, 900);
@@ -54,26 +54,9 @@ fn minus(s: &str) -> String {
     s.replace('-', "−")
 }
 
-/// Every frame's retained hypotheses of one run: `Tracker::hypotheses(k)` for each frame k.
-#[derive(Clone, Debug, Default)]
-pub struct Recording {
-    pub frames: Vec<Vec<Hypothesis>>,
-}
-
-impl Recording {
-    /// Per frame, the index of the hypothesis on the final best path (the best of the last
-    /// frame followed back through its parents, as `Tracker::best_path` does).
-    pub fn best_path(&self) -> Vec<usize> {
-        let mut out = vec![0; self.frames.len()];
-        let mut idx = 0;
-        for (k, hyps) in self.frames.iter().enumerate().rev() {
-            let i = idx.min(hyps.len().saturating_sub(1));
-            out[k] = i;
-            idx = hyps.get(i).and_then(|h| h.parent).unwrap_or(0);
-        }
-        out
-    }
-}
+/// Every frame's retained hypotheses of one run (`Tracker::trellis`), with the tracker's own
+/// walk of the best path (`Trellis::best_path_indices`).
+pub type Recording = Trellis<Hypothesis>;
 
 /// The frame the figures show, and why.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -135,14 +118,14 @@ pub fn choose_frame(
     truth: Option<&[Vec<Vec<Label>>]>,
     margin: usize,
 ) -> Option<Choice> {
-    let n = rec.frames.len();
-    let best = rec.best_path();
+    let n = rec.len();
+    let best = rec.best_path_indices();
     let range = if n > 2 * margin { margin..n - margin } else { 0..n };
     // (differs from the SHT, revised, labels the revision made right, three hypotheses, gap)
     type Preference = (bool, bool, i64, bool, f64);
     let mut out: Option<(Choice, Preference)> = None;
     for k in range {
-        let hyps = &rec.frames[k];
+        let hyps = rec.frame(k);
         if hyps.len() < 2 || hyps[..2].iter().any(|h| h.qpos.is_none()) || hyps[0].labels == hyps[1].labels {
             continue;
         }
@@ -927,9 +910,9 @@ pub struct TrellisFigure {
 impl TrellisFigure {
     /// Frames `window` of `rec` around `chosen`.
     pub fn new(rec: &Recording, window: std::ops::Range<usize>, chosen: usize, fps: f64) -> TrellisFigure {
-        let best = rec.best_path();
-        let window = window.start.min(rec.frames.len())..window.end.min(rec.frames.len());
-        let frames = rec.frames[window.clone()].to_vec();
+        let best = rec.best_path_indices();
+        let window = window.start.min(rec.len())..window.end.min(rec.len());
+        let frames = rec.frames()[window.clone()].to_vec();
         let states = frames.iter().map(Vec::len).max().unwrap_or(1).max(1);
         TrellisFigure {
             title: format!(
@@ -1140,18 +1123,16 @@ mod tests {
         let a = vec![vec![Some(0), Some(1)]];
         let b = vec![vec![Some(1), Some(0)]];
         // Frame 1: the later winner is #2 (a close call); frame 2: its child is the best.
-        let rec = Recording {
-            frames: vec![
-                vec![hyp(None, a.clone(), 0.0)],
-                vec![hyp(Some(0), a.clone(), 0.0), hyp(Some(0), b.clone(), -0.5)],
-                vec![hyp(Some(1), b.clone(), 0.0), hyp(Some(0), a.clone(), -3.0)],
-                vec![hyp(Some(0), b.clone(), 0.0), hyp(Some(1), a.clone(), -4.0)],
-            ],
-        };
-        assert_eq!(rec.best_path(), vec![0, 1, 0, 0]);
+        let rec = Recording::from_frames(vec![
+            vec![hyp(None, a.clone(), 0.0)],
+            vec![hyp(Some(0), a.clone(), 0.0), hyp(Some(0), b.clone(), -0.5)],
+            vec![hyp(Some(1), b.clone(), 0.0), hyp(Some(0), a.clone(), -3.0)],
+            vec![hyp(Some(0), b.clone(), 0.0), hyp(Some(1), a.clone(), -4.0)],
+        ]);
+        assert_eq!(rec.best_path_indices(), vec![0, 1, 0, 0]);
         let c = choose_frame(&rec, None, None, 0).unwrap();
         assert_eq!((c.frame, c.final_rank), (1, 1));
-        assert_eq!(disputed(&rec.frames[1], TOP), vec![vec![true, true]]);
+        assert_eq!(disputed(rec.frame(1), TOP), vec![vec![true, true]]);
         // A single-hypothesis run that labelled frame 3 otherwise is preferred over revision.
         let sht: Vec<FrameResult> = (0..4)
             .map(|k| FrameResult {
@@ -1159,7 +1140,7 @@ mod tests {
                 labels: if k == 3 {
                     a.clone()
                 } else {
-                    rec.frames[k][rec.best_path()[k]].labels.clone()
+                    rec.frame(k)[rec.best_path_indices()[k]].labels.clone()
                 },
             })
             .collect();

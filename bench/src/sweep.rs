@@ -45,11 +45,7 @@ impl TrackerKind {
     fn config(self) -> TrackerConfig {
         match self {
             TrackerKind::Mht => TrackerConfig::default(),
-            TrackerKind::Sht => TrackerConfig {
-                states: 1,
-                hypotheses: 1,
-                ..TrackerConfig::default()
-            },
+            TrackerKind::Sht => TrackerConfig::with_hypotheses(1, 1),
         }
     }
 }

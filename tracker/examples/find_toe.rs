@@ -52,11 +52,7 @@ fn main() {
         }
         let run = |i: usize, j: usize| {
             let s = ObservedSequence::load(&dir).unwrap();
-            let cfg = TrackerConfig {
-                states: i,
-                hypotheses: j,
-                ..TrackerConfig::default()
-            };
+            let cfg = TrackerConfig::with_hypotheses(i, j);
             let mut tr = Tracker::new(s.subject, s.rig, cfg, s.meta.fps);
             let mut at_k = HashMap::new();
             let mut at_k1 = HashMap::new();

@@ -17,21 +17,17 @@ fn main() {
         let dir = PathBuf::from(dir);
         let seq = ObservedSequence::load(&dir).unwrap();
         let names = seq.subject.marker_names.clone();
-        let mut cfg = TrackerConfig {
-            states: i,
-            hypotheses: j,
-            ..TrackerConfig::default()
-        };
+        let mut cfg = TrackerConfig::with_hypotheses(i, j);
         let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
         if let Some(v) = env("QE_ITERS") {
-            cfg.solver_iterations = v as usize;
+            cfg.solver.max_iterations = v as usize;
         }
-        cfg.accel_angular = env("QE_ACC_ANG").unwrap_or(cfg.accel_angular);
-        cfg.accel_linear = env("QE_ACC_LIN").unwrap_or(cfg.accel_linear);
-        cfg.floor_angular = env("QE_FLOOR_ANG").unwrap_or(cfg.floor_angular);
-        cfg.floor_linear = env("QE_FLOOR_LIN").unwrap_or(cfg.floor_linear);
-        cfg.blur = env("QE_BLUR").unwrap_or(cfg.blur);
-        cfg.gate = env("QE_GATE").unwrap_or(cfg.gate);
+        cfg.motion.accel_angular = env("QE_ACC_ANG").unwrap_or(cfg.motion.accel_angular);
+        cfg.motion.accel_linear = env("QE_ACC_LIN").unwrap_or(cfg.motion.accel_linear);
+        cfg.motion.floor_angular = env("QE_FLOOR_ANG").unwrap_or(cfg.motion.floor_angular);
+        cfg.motion.floor_linear = env("QE_FLOOR_LIN").unwrap_or(cfg.motion.floor_linear);
+        cfg.visibility.blur = env("QE_BLUR").unwrap_or(cfg.visibility.blur);
+        cfg.association.gate = env("QE_GATE").unwrap_or(cfg.association.gate);
         let t = std::time::Instant::now();
         let mut tr = Tracker::new(seq.subject, seq.rig, cfg, seq.meta.fps);
         for f in &seq.observations.frames {

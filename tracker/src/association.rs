@@ -23,7 +23,14 @@ pub struct CameraPrediction {
     pub cov: Vec<Matrix2<f64>>,
 }
 
-#[derive(Clone, Copy, Debug)]
+/// Largest detection probability used (a marker is never certain to be seen).
+pub const MAX_DETECT_PROB: f64 = 1.0 - 1e-12;
+/// Smallest false-alarm rate used (false alarms per camera-frame), so a detection can always
+/// be one.
+pub const MIN_FALSE_ALARMS: f64 = 1e-12;
+
+/// The association's model of the clutter and its gate.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AssociationConfig {
     /// λ_FA: expected false alarms per camera-frame.
     pub false_alarms: f64,
@@ -69,10 +76,10 @@ pub fn camera_costs(
     let n = pred.pd.len();
     let q = detections.len();
     let cols = q + n;
-    let ln_fa_density = (cfg.false_alarms.max(1e-12) / area).ln();
+    let ln_fa_density = (cfg.false_alarms.max(MIN_FALSE_ALARMS) / area).ln();
     let mut data = vec![f64::INFINITY; n * cols];
     for r in 0..n {
-        let pd = pred.pd[r].clamp(0.0, 1.0 - 1e-12);
+        let pd = pred.pd[r].clamp(0.0, MAX_DETECT_PROB);
         data[r * cols + q + r] = -(1.0 - pd).ln();
         let Some(u) = pred.uv[r] else { continue };
         if pd <= 0.0 {

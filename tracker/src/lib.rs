@@ -3,6 +3,7 @@
 //! detections, the rig and a nominal subject, as `trellis-model` types) and never sees truth.
 pub mod assign;
 pub mod association;
+pub mod config;
 pub mod init;
 pub mod limbs;
 pub mod mht;
@@ -12,4 +13,5 @@ pub mod solver;
 pub mod spd;
 pub mod visibility;
 
-pub use mht::{Hypothesis, Tracker, TrackerConfig};
+pub use config::{RecoveryConfig, TrackerConfig};
+pub use mht::{Hypothesis, Tracker, Trellis};

@@ -54,7 +54,8 @@ impl Prior {
     }
 }
 
-#[derive(Clone, Copy, Debug)]
+/// One pose solve's noise model, iteration budget and stopping rules.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolverConfig {
     /// Detection noise σ (px) that whitens the residuals.
     pub sigma_px: f64,

@@ -3,25 +3,42 @@
 //! wrong pose is a local optimum the Gaussian motion prior defends: correcting it costs far
 //! more prior than one frame of likelihood repays, so the right path is never proposed, or is
 //! pruned at once. The motion model here is therefore a mixture — Gaussian, or with small
-//! probability e^−JUMP the limb is anywhere — and a limb left *suspect* two frames running (a
-//! marker expected but missing, or an unexplained detection within its reach) is re-seeded
-//! and refined with wide gates on its own markers while the rest of the body stays put. The
-//! candidate pays the ordinary prior on every other dof plus JUMP, so it wins only when it
-//! explains the detections clearly better, and a limb seen by one camera does not flip back
-//! and forth between its equally good depths.
-use super::{Candidate, Node, Spread, Tracker};
+//! probability e^−jump the limb is anywhere ([`crate::config::RecoveryConfig::limb_jump_cost`])
+//! — and a limb left *suspect* two frames running (a marker expected but missing, or an
+//! unexplained detection within its reach) is re-seeded and refined with wide gates on its own
+//! markers while the rest of the body stays put. The candidate pays the ordinary prior on every
+//! other dof plus the jump, so it wins only when it explains the detections clearly better, and
+//! a limb seen by one camera does not flip back and forth between its equally good depths.
+use super::expected::Spread;
+use super::monitor::Monitor;
+use super::scoring::{posterior, prior_cost};
+use super::{observations, Candidate, Context, Node};
+use crate::association::CameraAssociation;
 use crate::solver::{Observation, PoseSolver, Prior};
 use nalgebra::Point2;
 use rayon::prelude::*;
 
-/// −log of the probability that a limb leaves the Gaussian motion model in a frame.
-const JUMP: f64 = 10.0;
-/// Association spreads (m) on the limb's markers while it is refined.
+/// Association spreads (m) on the limb's markers while it is refined, widest first.
 const LIMB_WIDE: [f64; 4] = [0.25, 0.08, 0.03, 0.015];
 /// Spread (m) on every other marker.
 const STILL: f64 = 0.01;
 /// Seeds that aim the limb at an unexplained detection, per limb.
 const TARGETS: usize = 2;
+/// How far (m) beyond its farthest marker a limb reaches for unexplained detections.
+const REACH_SLACK: f64 = 0.05;
+/// Nearest depth (m) in front of a camera at which a limb's root is checked.
+const MIN_DEPTH: f64 = 0.1;
+/// Detection probability above which a missing marker counts as expected.
+const EXPECTED_PD: f64 = 0.5;
+/// Stds of the re-acquisition prior around the seed: root position (m), other dofs (rad) …
+const HOLD_LINEAR: f64 = 0.02;
+const HOLD_ANGULAR: f64 = 0.03;
+/// … the limb's own dofs (rad), and theirs while the seed is aimed at a detection (rad).
+const LIMB_STD: f64 = 0.5;
+const AIM_STD: f64 = 1.0;
+
+/// The limb checks of a candidate, with the association and pose they were made at.
+pub(super) type TopCheck = (Vec<CameraAssociation>, Vec<f64>, Vec<LimbCheck>);
 
 /// An unexplained detection within a limb's reach.
 #[derive(Clone, Copy, Debug)]
@@ -36,11 +53,13 @@ pub(super) struct Target {
 /// How a candidate leaves each limb.
 #[derive(Clone, Debug, Default)]
 pub(super) struct LimbCheck {
+    /// Whether the limb is suspect.
     pub suspect: bool,
-    targets: Vec<Target>,
+    /// The unexplained detections in its reach, nearest its markers' predictions first.
+    pub targets: Vec<Target>,
 }
 
-impl Tracker {
+impl Context {
     /// Per limb: is it suspect under `assoc` at `qpos`, and which unexplained detections lie
     /// within its reach (a circle around its projected root of the limb's length, projected)?
     pub(super) fn check_limbs(
@@ -48,7 +67,7 @@ impl Tracker {
         solver: &mut PoseSolver,
         frame: &[Vec<Point2<f64>>],
         qpos: &[f64],
-        assoc: &[crate::association::CameraAssociation],
+        assoc: &[CameraAssociation],
     ) -> Vec<LimbCheck> {
         let preds = self.predict_cameras(solver, qpos, Spread::None);
         let markers = self.subject.markers(&solver.data);
@@ -71,11 +90,11 @@ impl Tracker {
                     .iter()
                     .map(|&m| (markers[m] - root).norm())
                     .fold(0.0, f64::max)
-                    + 0.05;
+                    + REACH_SLACK;
                 let mut check = LimbCheck::default();
                 for (c, cam) in self.rig.cameras.iter().enumerate() {
                     let depth = cam.to_camera(&root).z;
-                    let Some(root_uv) = cam.project(&root).filter(|_| depth > 0.1) else {
+                    let Some(root_uv) = cam.project(&root).filter(|_| depth > MIN_DEPTH) else {
                         continue;
                     };
                     let r_px = cam.fx * reach / depth;
@@ -83,7 +102,7 @@ impl Tracker {
                         if assoc[c][m].is_some() {
                             continue;
                         }
-                        let expected = preds[c].pd[m] >= 0.5;
+                        let expected = preds[c].pd[m] >= EXPECTED_PD;
                         check.suspect |= expected;
                         let from = preds[c].uv[m].unwrap_or(root_uv);
                         for (q, z) in frame[c].iter().enumerate() {
@@ -108,8 +127,8 @@ impl Tracker {
     }
 
     /// Re-acquisition candidates for the limbs that `top` leaves suspect and that were
-    /// already suspect on the previous frame's best path; `motion` is the motion prior of
-    /// `top`'s parent.
+    /// already suspect on the previous frame's best path (`monitor`); `motion` is the motion
+    /// prior of `top`'s parent.
     pub(super) fn reacquire(
         &self,
         frame: &[Vec<Point2<f64>>],
@@ -117,6 +136,7 @@ impl Tracker {
         checks: &[LimbCheck],
         prev: &[Node],
         motion: &Prior,
+        monitor: &Monitor,
     ) -> Vec<Candidate> {
         let s = &self.subject;
         let (Some(parent), Some(pred)) = (top.parent, top.predicted.as_ref()) else {
@@ -128,7 +148,7 @@ impl Tracker {
         // (limb, seed kind): the A-pose limb, then aims at the nearest unexplained detections.
         let mut jobs: Vec<(usize, Option<Target>)> = Vec::new();
         for (l, check) in checks.iter().enumerate() {
-            if !(check.suspect && self.suspect.get(l).copied().unwrap_or(0) >= 1) {
+            if !(check.suspect && monitor.was_suspect(l)) {
                 continue;
             }
             jobs.push((l, None));
@@ -153,14 +173,16 @@ impl Tracker {
                 || self.pool.get(s),
                 |solver, (i, &(l, target))| {
                     let limb = &self.limbs[l];
-                    let mut std: Vec<f64> = (0..s.nv).map(|d| if d < 3 { 0.02 } else { 0.03 }).collect();
-                    limb.dofs.iter().for_each(|&d| std[d] = 0.5);
+                    let mut std: Vec<f64> = (0..s.nv)
+                        .map(|d| if d < 3 { HOLD_LINEAR } else { HOLD_ANGULAR })
+                        .collect();
+                    limb.dofs.iter().for_each(|&d| std[d] = LIMB_STD);
                     let mut seed = top.qpos.clone();
                     match target {
                         None => limb.qpos.iter().for_each(|&a| seed[a] = a_pose[a]),
                         Some(t) => {
                             // Aim the limb: the rest of the body's observations, plus this one.
-                            let mut obs: Vec<Observation> = Self::observations(frame, &top.assoc)
+                            let mut obs: Vec<Observation> = observations(frame, &top.assoc)
                                 .into_iter()
                                 .filter(|o| !limb.markers.contains(&o.marker))
                                 .collect();
@@ -170,10 +192,10 @@ impl Tracker {
                                 z: frame[t.camera][t.detection],
                             });
                             let mut loose = std.clone();
-                            limb.dofs.iter().for_each(|&d| loose[d] = 1.0);
+                            limb.dofs.iter().for_each(|&d| loose[d] = AIM_STD);
                             let prior = Prior::diagonal(seed.clone(), &loose);
                             seed = solver
-                                .solve(s, &self.rig.cameras, &obs, Some(&prior), &seed, &self.solver_cfg)
+                                .solve(s, &self.rig.cameras, &obs, Some(&prior), &seed, &self.cfg.solver)
                                 .qpos;
                         }
                     }
@@ -186,17 +208,15 @@ impl Tracker {
                         });
                     let ll = self.log_likelihood(solver, &q, frame, &assoc);
                     // The ordinary prior on every dof but the limb's, plus the jump.
-                    let mut d = vec![0.0; s.nv];
-                    s.difference(&motion.mean, &q, &mut d);
-                    limb.dofs.iter().for_each(|&k| d[k] = 0.0);
+                    let motion_cost = prior_cost(s, motion, &q, &limb.dofs);
                     let mut v = vec![0.0; s.nv];
                     s.difference(last, &q, &mut v);
                     limb.dofs.iter().for_each(|&k| v[k] = 0.0);
                     Candidate {
-                        info: self.posterior(information, None),
+                        info: posterior(s.nv, information, None),
                         velocity: Some(v),
                         assoc,
-                        log_prob: prev[parent].log_prob + ll - motion.cost(&d) - JUMP,
+                        log_prob: prev[parent].log_prob + ll - motion_cost - self.cfg.recovery.limb_jump_cost,
                         parent: Some(parent),
                         predicted: Some(pred.clone()),
                         rank: (usize::MAX - 2, i),
@@ -218,13 +238,13 @@ mod tests {
     fn a_folded_forearm_is_found_again() {
         let (_, frame) = standing();
         let mut t = tracked(&frame, 5);
-        let s = &t.subject;
+        let s = &t.ctx.subject;
         let names = s.marker_names.clone();
         let wrist = names.iter().position(|m| m == "LWRA").unwrap();
         let elbow = s.joint("l_elbow").unwrap().qpos;
         let right = t.hypotheses(4)[0].labels.clone();
         // Every hypothesis now believes the left forearm folded back and still.
-        for n in t.history.last_mut().unwrap() {
+        for n in t.trellis.last_mut().unwrap() {
             if let Some(q) = n.qpos.as_mut() {
                 q[elbow] = 150f64.to_radians();
             }

@@ -5,43 +5,61 @@
 //! — one step of coordinate ascent on the path's posterior — and takes a different
 //! association only if it explains the frame better there. Most frames are left alone after
 //! a cheap check that the neighbours' midpoint already agrees with the frame's labels.
-use super::{Node, Spread, Tracker};
+//! Switched by [`crate::TrackerConfig::smoothing`].
+use super::expected::Spread;
+use super::scoring::prior_cost;
+use super::trellis::Node;
+use super::{observations, Context, Tracker};
 use crate::association::{best_associations, CameraAssociation};
 use crate::solver::{PoseSolver, Prior};
 use nalgebra::Point2;
+use trellis_model::FrameResult;
 
 /// Image distance (px) within which the midpoint's projection of a marker should find the
 /// detection the frame gave it.
 const AGREE_PX: f64 = 5.0;
 /// Association spread (m) around the midpoint.
 const MID_SPREAD: f64 = 0.02;
+/// Fewest associations tried around the midpoint (J if more).
+const MIN_ASSOCIATIONS: usize = 2;
 
 impl Tracker {
-    /// The path of the current best hypothesis: per frame, the index of its node.
-    pub(super) fn path_indices(&self) -> Vec<usize> {
-        let mut out = vec![0; self.history.len()];
-        let mut idx = 0;
-        for k in (0..self.history.len()).rev() {
-            let i = idx.min(self.history[k].len() - 1);
-            out[k] = i;
-            idx = self.history[k][i].parent.unwrap_or(0);
+    /// Frame `k` of the path `idx` (node indices, by frame), relabelled between its
+    /// neighbours on the path where that explains it better (with smoothing on).
+    pub(super) fn smoothed(&self, solver: &mut PoseSolver, k: usize, idx: &dyn Fn(usize) -> usize) -> FrameResult {
+        let node = &self.trellis.frame(k)[idx(k)];
+        let pose = |f: usize| self.trellis.frame(f)[idx(f)].qpos.as_deref();
+        if self.ctx.cfg.smoothing && k > 0 && k + 1 < self.trellis.len() {
+            if let (Some(b), Some(a)) = (pose(k - 1), pose(k + 1)) {
+                if let Some((q, assoc)) = self.ctx.relabel(solver, self.input.frame(k), node, b, a) {
+                    return FrameResult {
+                        qpos: Some(q),
+                        labels: self.input.labels_of(&assoc, k),
+                    };
+                }
+            }
         }
-        out
+        FrameResult {
+            qpos: node.qpos.clone(),
+            labels: self.input.labels_of(&node.assoc, k),
+        }
     }
+}
 
-    /// Frame `k`'s node re-examined between the poses of its neighbours on the path: a new
-    /// (pose, association) when one explains the frame better under the two-sided prior.
+impl Context {
+    /// A node of the frame with detections `frame` re-examined between the poses of its
+    /// neighbours on the path: a new (pose, association) when one explains the frame better
+    /// under the two-sided prior.
     pub(super) fn relabel(
         &self,
         solver: &mut PoseSolver,
-        k: usize,
+        frame: &[Vec<Point2<f64>>],
         node: &Node,
         before: &[f64],
         after: &[f64],
     ) -> Option<(Vec<f64>, Vec<CameraAssociation>)> {
         let s = &self.subject;
         node.qpos.as_ref()?;
-        let frame = &self.frames[k];
         let mut d = vec![0.0; s.nv];
         s.difference(before, after, &mut d);
         d.iter_mut().for_each(|v| *v *= 0.5);
@@ -51,22 +69,26 @@ impl Tracker {
             return None;
         }
         let preds = self.predict_cameras(solver, &mid, Spread::Isotropic(MID_SPREAD));
-        let mut assocs: Vec<Vec<CameraAssociation>> =
-            best_associations(&preds, frame, &self.areas, &self.assoc_cfg, self.cfg.hypotheses.max(2))
-                .into_iter()
-                .map(|a| a.cameras)
-                .collect();
+        let mut assocs: Vec<Vec<CameraAssociation>> = best_associations(
+            &preds,
+            frame,
+            &self.areas,
+            &self.cfg.association,
+            self.cfg.hypotheses.max(MIN_ASSOCIATIONS),
+        )
+        .into_iter()
+        .map(|a| a.cameras)
+        .collect();
         if !assocs.contains(&node.assoc) {
             assocs.push(node.assoc.clone());
         }
-        let prior = Prior::diagonal(mid.clone(), &self.prediction_std());
+        let prior = Prior::diagonal(mid.clone(), self.noise.std());
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
         for (i, a) in assocs.iter().enumerate() {
-            let obs = Self::observations(frame, a);
-            let sol = solver.solve(s, &self.rig.cameras, &obs, Some(&prior), &mid, &self.solver_cfg);
-            let mut d = vec![0.0; s.nv];
-            s.difference(&mid, &sol.qpos, &mut d);
-            let score = self.log_likelihood(solver, &sol.qpos, frame, a) - prior.cost(&d);
+            let obs = observations(frame, a);
+            let sol = solver.solve(s, &self.rig.cameras, &obs, Some(&prior), &mid, &self.cfg.solver);
+            let cost = prior_cost(s, &prior, &sol.qpos, &[]);
+            let score = self.log_likelihood(solver, &sol.qpos, frame, a) - cost;
             if best.as_ref().is_none_or(|b| score > b.0) {
                 best = Some((score, sol.qpos, i));
             }
@@ -115,14 +137,16 @@ mod tests {
     #[test]
     fn a_swapped_label_between_right_neighbours_is_put_back_and_a_right_frame_left_alone() {
         let t = tracked(&standing().1, 5);
-        let idx = t.path_indices();
-        let node = |k: usize| t.history[k][idx[k]].clone();
+        let idx = t.trellis.best_path_indices();
+        let node = |k: usize| t.trellis.frame(k)[idx[k]].clone();
         let (before, after) = (node(1).qpos.unwrap(), node(3).qpos.unwrap());
         let right = node(2);
-        let mut solver = t.pool.get(&t.subject);
-        assert!(t.relabel(&mut solver, 2, &right, &before, &after).is_none());
+        let ctx = &t.ctx;
+        let frame = t.input.frame(2);
+        let mut solver = ctx.pool.get(&ctx.subject);
+        assert!(ctx.relabel(&mut solver, frame, &right, &before, &after).is_none());
         // Swap the wrist's and the elbow's detections in camera 0.
-        let names = &t.subject.marker_names;
+        let names = &ctx.subject.marker_names;
         let (w, e) = (
             names.iter().position(|m| m == "LWRA").unwrap(),
             names.iter().position(|m| m == "LELB").unwrap(),
@@ -130,8 +154,8 @@ mod tests {
         let mut wrong = right.clone();
         wrong.assoc[0].swap(w, e);
         assert!(wrong.assoc[0][w].is_some() && wrong.assoc[0][w] != right.assoc[0][w]);
-        let (_, fixed) = t
-            .relabel(&mut solver, 2, &wrong, &before, &after)
+        let (_, fixed) = ctx
+            .relabel(&mut solver, frame, &wrong, &before, &after)
             .expect("the swap should be undone");
         assert_eq!(fixed, right.assoc);
     }

@@ -33,12 +33,12 @@ pub fn rig() -> Rig {
 
 /// A tracker with the default configuration after `n` frames of `frame`.
 pub fn tracked(frame: &[Vec<Point2<f64>>], n: usize) -> Tracker {
-    let mut t = Tracker::new(
-        Subject::humanoid("paper15").unwrap(),
-        rig(),
-        TrackerConfig::default(),
-        25.0,
-    );
+    tracked_with(frame, n, TrackerConfig::default())
+}
+
+/// A tracker with configuration `cfg` after `n` frames of `frame`.
+pub fn tracked_with(frame: &[Vec<Point2<f64>>], n: usize, cfg: TrackerConfig) -> Tracker {
+    let mut t = Tracker::new(Subject::humanoid("paper15").unwrap(), rig(), cfg, 25.0);
     for _ in 0..n {
         t.push(frame);
     }

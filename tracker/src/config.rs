@@ -1,0 +1,188 @@
+//! Everything that shapes the tracker, in one nested [`TrackerConfig`]: the sizes of the
+//! search (I, J, L), one group per model the stages share (association, solver, visibility,
+//! motion), and the recovery mechanisms with their margins. Every default is defined once,
+//! in the `Default` of the group that owns it.
+//!
+//! Each mechanism beyond the paper's tracker has its own switch. Today the tracker's callers
+//! set them from I and J with [`TrackerConfig::with_hypotheses`] (a mechanism that needs
+//! several hypotheses is off at I = 1 or J = 1), which is how the tracker used to decide them
+//! itself. I = J = 1 with every switch on is to become the fair single-hypothesis baseline.
+use crate::association::AssociationConfig;
+use crate::predict::MotionConfig;
+use crate::solver::SolverConfig;
+use crate::visibility::VisibilityModel;
+
+/// Everything that shapes the tracker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrackerConfig {
+    /// I: state hypotheses kept per frame. Setting it directly leaves the switches alone; see
+    /// [`TrackerConfig::with_hypotheses`].
+    pub states: usize,
+    /// J: association hypotheses tried per state (and at least two in the relabelling of the
+    /// chosen path). Setting it directly leaves the switches alone.
+    pub hypotheses: usize,
+    /// L: the fixed lag of the online output (frames): frame k − L is committed as frame k
+    /// arrives.
+    pub lag: usize,
+    /// λ_FA and the χ² gate of the association.
+    pub association: AssociationConfig,
+    /// The pose solver: σ (px, which also forms Σ = σ² I in the association), iterations and
+    /// tolerances. Its `visibility` is the tracker's own business (the second solve) and is
+    /// normally `None`.
+    pub solver: SolverConfig,
+    /// λ_D and the soft visibility (blur width, own-part skip, floor) of the likelihood.
+    pub visibility: VisibilityModel,
+    /// The prediction's process noise, and whether the prior and the prediction covariance are
+    /// used.
+    pub motion: MotionConfig,
+    /// Solve the I best candidates of each frame again with the likelihood's visibility terms
+    /// (paper: reprojection alone), so they are scored at the pose their association describes.
+    pub visibility_solve: bool,
+    /// Relabel each frame of the chosen path between its neighbours on the path where that
+    /// explains it better (two-sided smoothing, [`crate::mht`]'s `smooth`). It revises a frame
+    /// in the light of the next; [`TrackerConfig::with_hypotheses`] turns it off at I = 1, the
+    /// tracker that commits each frame once.
+    pub smoothing: bool,
+    /// The mechanisms that find a lost subject, limb or facing again, and their margins.
+    pub recovery: RecoveryConfig,
+}
+
+impl Default for TrackerConfig {
+    /// I = 8, J = 4, L = 10, every group's default and every switch on.
+    fn default() -> Self {
+        TrackerConfig::with_hypotheses(8, 4)
+    }
+}
+
+impl TrackerConfig {
+    /// The default configuration with I = `states` and J = `hypotheses`, the switches set from
+    /// them as the tracker used to decide them itself: with one association per state (J = 1)
+    /// no wide-gate re-association and no limb re-acquisition; with one state (I = 1) no
+    /// other-facing slot and no smoothing. Everything else on.
+    pub fn with_hypotheses(states: usize, hypotheses: usize) -> TrackerConfig {
+        let mut cfg = TrackerConfig {
+            states,
+            hypotheses,
+            lag: 10,
+            association: AssociationConfig::default(),
+            solver: SolverConfig::default(),
+            visibility: VisibilityModel::default(),
+            motion: MotionConfig::default(),
+            visibility_solve: true,
+            smoothing: true,
+            recovery: RecoveryConfig::default(),
+        };
+        cfg.set_hypotheses(states, hypotheses);
+        cfg
+    }
+
+    /// Sets I and J and the switches that depend on them (see
+    /// [`TrackerConfig::with_hypotheses`]); the rest of the configuration stays.
+    pub fn set_hypotheses(&mut self, states: usize, hypotheses: usize) {
+        self.states = states;
+        self.hypotheses = hypotheses;
+        let several_states = states > 1;
+        let several_associations = hypotheses > 1;
+        self.recovery.wide_reassociation = several_associations;
+        self.recovery.limb_reacquisition = several_associations;
+        self.recovery.other_facing_slot = several_states;
+        self.smoothing = several_states;
+    }
+}
+
+/// The recovery mechanisms — each with its own switch — and the margins (in nats of path
+/// log-probability, or frames) that decide when they act and what their candidates pay.
+/// With every switch on at I = J = 1 this is to become the fair single-hypothesis baseline.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecoveryConfig {
+    /// The best hypothesis also proposes a wide-gate re-association each frame (association and
+    /// solving alternated with shrinking spreads from its prediction), so a limb that drifted
+    /// out of its gates can find its detections again.
+    pub wide_reassociation: bool,
+    /// Limbs that the best candidate leaves suspect (a marker expected but missing, or an
+    /// unexplained detection in reach) for a second frame are re-seeded and refined on their
+    /// own, paying [`RecoveryConfig::limb_jump_cost`].
+    pub limb_reacquisition: bool,
+    /// When the best path leaves more detections unexplained than false alarms account for,
+    /// [`RecoveryConfig::partial_frames`] running, its best candidate is re-seeded (as it is,
+    /// and with the joints in the A-pose) and refined with wide gates.
+    pub limb_refresh: bool,
+    /// After a loss (the best path explained too little for [`RecoveryConfig::lost_frames`],
+    /// or [`RecoveryConfig::max_refreshes`] limb refreshes did not help) the subject is looked
+    /// for afresh, as at start-up, competing with the paths that lost it.
+    pub reinitialise: bool,
+    /// One of the I slots stays with the best candidate facing more than 90° away from the
+    /// leader, should none of the kept ones, so the reading facing backwards (which fits a
+    /// symmetric marker set almost as well) is not crowded out before the motion decides. It
+    /// takes a slot from the kept ones: at I = 1 it would replace the leader.
+    pub other_facing_slot: bool,
+    /// What a fresh start after a loss pays against the best path (nats).
+    pub birth_cost: f64,
+    /// What a refreshed candidate pays against its parent's path (nats).
+    pub refresh_cost: f64,
+    /// −log of the probability that a limb leaves the Gaussian motion model in a frame: what a
+    /// re-acquired limb pays on top of the motion prior of the rest of the body (nats).
+    pub limb_jump_cost: f64,
+    /// How far behind the leader (nats) the best candidate facing the other way may be and
+    /// still take the other-facing slot.
+    pub other_facing_margin: f64,
+    /// Consecutive frames in which the best path explains too little before the subject counts
+    /// as lost.
+    pub lost_frames: usize,
+    /// Consecutive frames with too many unexplained detections before a limb refresh.
+    pub partial_frames: usize,
+    /// Limb refreshes without the best path explaining its detections again before the subject
+    /// counts as lost.
+    pub max_refreshes: usize,
+}
+
+impl Default for RecoveryConfig {
+    fn default() -> Self {
+        RecoveryConfig {
+            wide_reassociation: true,
+            limb_reacquisition: true,
+            limb_refresh: true,
+            reinitialise: true,
+            other_facing_slot: true,
+            birth_cost: 20.0,
+            refresh_cost: 10.0,
+            limb_jump_cost: 10.0,
+            other_facing_margin: 100.0,
+            lost_frames: 3,
+            partial_frames: 3,
+            max_refreshes: 3,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The switches follow I and J exactly as the tracker's old implicit tests did
+    /// (`hypotheses > 1`: wide re-association, limb re-acquisition; `states > 1`: the
+    /// other-facing slot, smoothing), for any I and J; the rest is the default.
+    #[test]
+    fn switches_follow_i_and_j_as_the_old_implicit_tests() {
+        for i in 0..4 {
+            for j in 0..4 {
+                let c = TrackerConfig::with_hypotheses(i, j);
+                assert_eq!((c.states, c.hypotheses), (i, j));
+                assert_eq!(c.recovery.wide_reassociation, j > 1, "I = {i}, J = {j}");
+                assert_eq!(c.recovery.limb_reacquisition, j > 1);
+                assert_eq!(c.recovery.other_facing_slot, i > 1);
+                assert_eq!(c.smoothing, i > 1);
+                assert!(c.recovery.limb_refresh && c.recovery.reinitialise && c.visibility_solve);
+                assert!(c.motion.prior && c.motion.prediction_covariance);
+                let mut d = TrackerConfig::default();
+                d.set_hypotheses(i, j);
+                assert_eq!(c, d);
+            }
+        }
+        let d = TrackerConfig::default();
+        assert_eq!((d.states, d.hypotheses, d.lag), (8, 4, 10));
+        // With several hypotheses every switch is on.
+        assert_eq!(d.recovery, RecoveryConfig::default());
+        assert!(d.smoothing);
+    }
+}

@@ -1,0 +1,175 @@
+//! The loss and suspect monitor: after each frame, whether the best path still explains the
+//! detections. Three counters decide recovery — frames running in which it explained too
+//! little (the subject was lost: re-initialise), frames running in which it left more
+//! detections unexplained than false alarms account for (a limb was lost: refresh it), and
+//! refreshes that did not help (lost after all) — and per limb, the frames running the best
+//! path left it suspect (re-acquire it on the second).
+use super::reacquire::LimbCheck;
+use crate::config::RecoveryConfig;
+
+/// The best path "explains too little" only in a frame with clearly more detections than
+/// false alarms make: more than this many times the expected false alarms …
+const POOR_FA_FACTOR: f64 = 2.0;
+/// … plus this many detections …
+const POOR_MIN_EXTRA: f64 = 3.0;
+/// … when it assigns fewer than this fraction of them.
+const POOR_FRACTION: f64 = 0.3;
+/// Unexplained detections beyond the expected false alarms that make a frame "partial".
+const PARTIAL_EXCESS: f64 = 2.0;
+
+/// The monitor's counters, and the thresholds (from [`RecoveryConfig`]) they are held to.
+#[derive(Clone, Debug)]
+pub(super) struct Monitor {
+    /// Consecutive frames in which the best path explained too little.
+    poor: usize,
+    /// Consecutive frames in which it left more detections unexplained than false alarms
+    /// account for (a limb was lost).
+    partial: usize,
+    /// Limb refreshes since the best path last explained its detections.
+    refreshes: usize,
+    /// Per limb, the consecutive frames the best path left it suspect.
+    suspect: Vec<usize>,
+    lost_frames: usize,
+    partial_frames: usize,
+    max_refreshes: usize,
+}
+
+impl Monitor {
+    pub(super) fn new(cfg: &RecoveryConfig) -> Monitor {
+        Monitor {
+            poor: 0,
+            partial: 0,
+            refreshes: 0,
+            suspect: Vec::new(),
+            lost_frames: cfg.lost_frames,
+            partial_frames: cfg.partial_frames,
+            max_refreshes: cfg.max_refreshes,
+        }
+    }
+
+    /// Counts a frame in which the best path assigned `assigned` of `total` detections, with
+    /// `expected_fa` false alarms expected over all cameras.
+    pub(super) fn explained(&mut self, total: usize, assigned: usize, expected_fa: f64) {
+        let poor = total as f64 > POOR_FA_FACTOR * expected_fa + POOR_MIN_EXTRA
+            && (assigned as f64) < POOR_FRACTION * total as f64;
+        self.poor = if poor { self.poor + 1 } else { 0 };
+        // Two more unexplained detections than false alarms usually make, three frames running.
+        let partial = (total - assigned) as f64 >= expected_fa + PARTIAL_EXCESS;
+        self.partial = if partial { self.partial + 1 } else { 0 };
+        if !partial {
+            self.refreshes = 0;
+        }
+    }
+
+    /// Counts, per limb, the consecutive frames the best path left it suspect (`None`: the
+    /// best path has no pose, and nothing is suspect).
+    pub(super) fn suspects(&mut self, checks: Option<&[LimbCheck]>) {
+        let Some(checks) = checks else {
+            self.suspect.clear();
+            return;
+        };
+        self.suspect.resize(checks.len(), 0);
+        for (n, c) in self.suspect.iter_mut().zip(checks) {
+            *n = if c.suspect { *n + 1 } else { 0 };
+        }
+    }
+
+    /// Whether the best path still explains the frames (it has not explained too little for
+    /// `lost_frames` running).
+    pub(super) fn explaining(&self) -> bool {
+        self.poor < self.lost_frames
+    }
+
+    /// Whether a limb looks lost while the subject is not: time for a refresh.
+    pub(super) fn wants_refresh(&self) -> bool {
+        self.partial >= self.partial_frames && self.explaining()
+    }
+
+    /// Whether the subject is lost: it explained too little for too long, or refreshing its
+    /// limbs did not help.
+    pub(super) fn lost(&self) -> bool {
+        !self.explaining() || self.refreshes >= self.max_refreshes
+    }
+
+    /// A refresh was made.
+    pub(super) fn refreshed(&mut self) {
+        self.partial = 0;
+        self.refreshes += 1;
+    }
+
+    /// The subject was looked for afresh.
+    pub(super) fn restarted(&mut self) {
+        self.poor = 0;
+        self.refreshes = 0;
+    }
+
+    /// Whether limb `l` was suspect on the previous frame's best path.
+    pub(super) fn was_suspect(&self, l: usize) -> bool {
+        self.suspect.get(l).copied().unwrap_or(0) >= 1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(suspect: bool) -> LimbCheck {
+        LimbCheck {
+            suspect,
+            ..LimbCheck::default()
+        }
+    }
+
+    /// A scripted run (two cameras, one false alarm each expected, 30 detections a frame):
+    /// three poor frames make the subject lost; three partial ones ask for a refresh, three
+    /// refreshes without recovery make it lost; a well-explained frame resets both.
+    #[test]
+    fn counters_follow_a_scripted_sequence() {
+        let cfg = RecoveryConfig::default();
+        let mut m = Monitor::new(&cfg);
+        let fa = 2.0;
+        // Poor: fewer than 30% of 30 assigned (8 of 30); with few detections never poor.
+        m.explained(30, 8, fa);
+        m.explained(30, 8, fa);
+        assert!(m.explaining() && !m.lost());
+        m.explained(30, 8, fa);
+        assert!(!m.explaining() && m.lost());
+        assert!(!m.wants_refresh(), "partial too, but the subject is lost: no refresh");
+        m.restarted();
+        assert!(!m.lost());
+        m.explained(6, 0, fa);
+        m.explained(6, 0, fa);
+        m.explained(6, 0, fa);
+        assert!(m.explaining(), "6 detections ≤ 2·2 + 3: too few to call poor");
+        // Partial: 4 unexplained ≥ 2 + 2 — three running ask for a refresh.
+        let mut m = Monitor::new(&cfg);
+        for refresh in 1..=3 {
+            m.explained(30, 26, fa);
+            m.explained(30, 26, fa);
+            assert!(!m.wants_refresh());
+            m.explained(30, 26, fa);
+            assert!(m.wants_refresh(), "refresh {refresh}");
+            m.refreshed();
+            assert!(!m.wants_refresh());
+            assert_eq!(m.lost(), refresh == 3);
+        }
+        // A frame explained again (3 unexplained < 4) ends the spell of refreshes.
+        m.explained(30, 27, fa);
+        assert!(!m.lost() && !m.wants_refresh());
+    }
+
+    /// Suspect counters run per limb and reset when the limb is fine or the pose is gone.
+    #[test]
+    fn suspects_count_frames_running_per_limb() {
+        let mut m = Monitor::new(&RecoveryConfig::default());
+        assert!(!m.was_suspect(0));
+        m.suspects(Some(&[check(true), check(false)]));
+        assert!(m.was_suspect(0) && !m.was_suspect(1));
+        m.suspects(Some(&[check(true), check(true)]));
+        assert_eq!(m.suspect, vec![2, 1]);
+        m.suspects(Some(&[check(false), check(true)]));
+        assert_eq!(m.suspect, vec![0, 2]);
+        m.suspects(None);
+        assert!(!m.was_suspect(1) && m.suspect.is_empty());
+    }
+}
