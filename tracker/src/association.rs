@@ -18,8 +18,11 @@ use nalgebra::{Matrix2, Point2};
 /// detected and the innovation covariance of its detection.
 #[derive(Clone, Debug, Default)]
 pub struct CameraPrediction {
+    /// Per marker, its projection (px; `None` behind the camera).
     pub uv: Vec<Option<Point2<f64>>>,
+    /// Per marker, the probability P_D = λ_D · v that it is detected.
     pub pd: Vec<f64>,
+    /// Per marker, the innovation covariance S of its detection (px²).
     pub cov: Vec<Matrix2<f64>>,
 }
 
@@ -54,7 +57,9 @@ pub type CameraAssociation = Vec<Option<usize>>;
 /// A joint association over all cameras with its cost (−log-likelihood up to a constant).
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointAssociation {
+    /// −log-likelihood up to the frame's shared constant (nats).
     pub cost: f64,
+    /// Per camera, the marker → detection map.
     pub cameras: Vec<CameraAssociation>,
 }
 

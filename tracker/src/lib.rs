@@ -1,6 +1,7 @@
 //! Trellis tracker: the multiple hypothesis tracker of Ringer & Lasenby (ECCV 2002) — the
 //! library a user embeds with real camera data. It reads only what a real system has (the
 //! detections, the rig and a nominal subject, as `trellis-model` types) and never sees truth.
+#![warn(missing_docs)]
 pub mod assign;
 pub mod association;
 pub mod config;

@@ -5,6 +5,7 @@
 //! works limb by limb.
 use trellis_model::subject::Subject;
 
+/// One limb: the subtree the tracker re-acquires as a whole.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Limb {
     /// The limb's root body (its attachment to the trunk).

@@ -13,7 +13,9 @@ pub struct TrackRun {
     pub best: Vec<FrameResult>,
     /// Frame k − L committed as frame k arrived; the last L frames from the best path.
     pub online: Vec<FrameResult>,
+    /// Timing and per-stage cost of the run (written as summary.json).
     pub summary: Summary,
+    /// The subject tracked, given back.
     pub subject: Subject,
     /// Input problems worked around (from reading and from tracking).
     pub warnings: Vec<String>,

@@ -6,16 +6,23 @@
 //! prediction holds joints that no detection constrains (switchable: the paper uses the
 //! likelihood alone), and the likelihood's visibility terms can join the cost
 //! ([`SolverConfig::visibility`], the tracker's second solve of its leading candidates).
-use crate::visibility::{NearParts, Nearest, VisibilityModel};
+use crate::visibility::{NearParts, VisibilityModel};
 use nalgebra::{DMatrix, DVector, Point2, Point3};
 use trellis_model::camera::Camera;
 use trellis_model::subject::{Data, Subject};
 
+#[cfg(test)]
+mod testutil;
+mod visibility_terms;
+
 /// One detection assigned to one marker in one camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Observation {
+    /// The marker's index.
     pub marker: usize,
+    /// The camera's index in the rig.
     pub camera: usize,
+    /// The detection (px).
     pub z: Point2<f64>,
 }
 
@@ -23,6 +30,7 @@ pub struct Observation {
 /// costs ½ δᵀ Λ δ, i.e. covariance Λ⁻¹.
 #[derive(Clone, Debug)]
 pub struct Prior {
+    /// The mean state (qpos).
     pub mean: Vec<f64>,
     /// Λ (nv × nv); a zero row and column leave that direction free.
     info: DMatrix<f64>,
@@ -59,6 +67,7 @@ impl Prior {
 pub struct SolverConfig {
     /// Detection noise σ (px) that whitens the residuals.
     pub sigma_px: f64,
+    /// Levenberg–Marquardt iterations per solve, at most.
     pub max_iterations: usize,
     /// Stop when a step moves no dof by more than this (rad or m).
     pub step_tolerance: f64,
@@ -92,9 +101,11 @@ impl Default for SolverConfig {
 /// Result of a solve.
 #[derive(Clone, Debug)]
 pub struct Solution {
+    /// The solved state.
     pub qpos: Vec<f64>,
     /// ½ Σ whitened residual² (+ ½ prior²) at `qpos`.
     pub cost: f64,
+    /// Iterations made.
     pub iterations: usize,
     /// Gauss–Newton information JᵀJ at the last linearisation (nv × nv): the inverse of the
     /// posterior covariance of the state, which the tracker carries to the next frame.
@@ -103,6 +114,7 @@ pub struct Solution {
 
 /// Reusable buffers for one worker (the MuJoCo data block and Jacobians).
 pub struct PoseSolver {
+    /// MuJoCo data block, also lent to callers between solves (it holds the last pose set).
     pub data: Data,
     /// Marker Jacobians (3 × nv per marker), also lent to callers between solves.
     pub jac: Vec<f64>,
@@ -182,6 +194,7 @@ impl Drop for PooledSolver<'_> {
 }
 
 impl PoseSolver {
+    /// A solver with buffers sized for `subject`.
     pub fn new(subject: &Subject) -> PoseSolver {
         let m = &subject.model;
         let (dof_body, parent) = (m.dof_bodyid(), m.body_parentid());
@@ -306,123 +319,6 @@ impl PoseSolver {
             }
         }
         Some(cost)
-    }
-
-    /// The visibility terms of [`SolverConfig::visibility`]: returns their cost and, with
-    /// `want_normal`, adds them to the lower triangle of `h` and to `g` (after
-    /// `marker_jacobians`, which also ran `mj_comPos`). Each term f(x) of a clearance x is
-    /// linearised as a residual r with ½r² = f: g += f′ ∇x, H += (f′² / 2f) ∇x ∇xᵀ.
-    #[allow(clippy::too_many_arguments)]
-    fn visibility_terms(
-        &mut self,
-        subject: &Subject,
-        cameras: &[Camera],
-        obs: &[Observation],
-        markers: &[Point3<f64>],
-        vt: &VisibilityModel,
-        want_normal: bool,
-    ) -> f64 {
-        let nv = subject.nv;
-        let mut shapes = std::mem::take(&mut self.shape_buf);
-        subject.shapes_into(&self.data, &mut shapes);
-        let mut row = std::mem::take(&mut self.vis_row);
-        row.clear();
-        row.resize(nv, 0.0);
-        let scale = 0.5 * vt.blur;
-        let mut cost = 0.0;
-        self.near.ensure(vt, &shapes, markers, &subject.marker_bodies, cameras);
-        let seen_by = &mut self.seen_by;
-        seen_by.clear();
-        seen_by.resize(cameras.len() * markers.len(), false);
-        obs.iter()
-            .for_each(|o| seen_by[o.camera * markers.len() + o.marker] = true);
-        for (c, cam) in cameras.iter().enumerate() {
-            let centre = cam.centre();
-            for (m, p) in markers.iter().enumerate() {
-                let seen = seen_by[c * markers.len() + m];
-                let body = subject.marker_bodies[m];
-                // Nothing near the ray (or no ray): v is constant, the term too.
-                let Some(Nearest {
-                    witness: w,
-                    part: i,
-                    len,
-                }) = vt.nearest_part_among(&shapes, self.near.parts(c, m).iter().copied(), p, body, cam)
-                else {
-                    continue;
-                };
-                let x = w.clearance / scale;
-                let (phi, slope) = crate::visibility::normal_cdf_and_slope(x);
-                if phi <= vt.floor {
-                    cost += if seen {
-                        -vt.floor.ln()
-                    } else {
-                        -(1.0 - vt.detect_prob * vt.floor).ln()
-                    };
-                    continue;
-                }
-                let dens = slope / scale;
-                // f and df/d(clearance).
-                let (f, df) = if seen {
-                    (-phi.ln(), -dens / phi)
-                } else {
-                    let q = 1.0 - vt.detect_prob * phi;
-                    (-q.ln(), vt.detect_prob * dens / q)
-                };
-                cost += f;
-                if !want_normal || f <= 1e-12 {
-                    continue;
-                }
-                let sh = &shapes[i];
-                let point = [w.core.x, w.core.y, w.core.z];
-                // SAFETY: model and data belong together; point_jac holds 3 × nv values; the
-                // body id comes from the model's own geom table; jacr may be null.
-                unsafe {
-                    mujoco_rs::mujoco_c::mj_jac(
-                        subject.model.ffi(),
-                        self.data.ffi(),
-                        self.point_jac.as_mut_ptr(),
-                        std::ptr::null_mut(),
-                        &point,
-                        sh.body as i32,
-                    )
-                };
-                // The segment's near end moves with the marker: P = start + s (centre − start),
-                // and an own-part start p + k (centre − p)/|centre − p| also turns with the ray.
-                let n = w.normal;
-                let np = if sh.body == body {
-                    let dir = (centre - p) / len;
-                    let k = vt.own_skip / len;
-                    (n - (n - dir * dir.dot(&n)) * k) * (1.0 - w.s)
-                } else {
-                    n * (1.0 - w.s)
-                };
-                let block = &self.jac[m * 3 * nv..(m + 1) * 3 * nv];
-                let qj = &self.point_jac;
-                for (d, r) in row.iter_mut().enumerate() {
-                    // Limbs only: see `limb_dof`.
-                    *r = if self.limb_dof[d] {
-                        let dp = np.x * block[d] + np.y * block[nv + d] + np.z * block[2 * nv + d];
-                        let dq = n.x * qj[d] + n.y * qj[nv + d] + n.z * qj[2 * nv + d];
-                        dp - dq
-                    } else {
-                        0.0
-                    };
-                }
-                let curv = df * df / (2.0 * f);
-                for x in 0..nv {
-                    if row[x] == 0.0 {
-                        continue;
-                    }
-                    self.g[x] += df * row[x];
-                    for y in 0..=x {
-                        self.h[y * nv + x] += curv * row[x] * row[y];
-                    }
-                }
-            }
-        }
-        self.shape_buf = shapes;
-        self.vis_row = row;
-        cost
     }
 
     /// Minimises the whitened reprojection error of `obs` (plus the prior) from `start`.
@@ -555,52 +451,10 @@ pub fn markers_at(subject: &Subject, data: &mut Data, qpos: &[f64]) -> Vec<Point
 
 #[cfg(test)]
 mod tests {
+    use super::testutil::{projected, random_pose, rng};
     use super::*;
     use nalgebra::Vector2;
     use trellis_model::rig::Rig;
-
-    fn rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
-
-    /// Each marker's projection in each camera (camera by camera) that `keep(camera, marker)`
-    /// admits and that lies in front of the camera, moved by `offset` px.
-    fn projected(
-        cameras: &[Camera],
-        markers: &[Point3<f64>],
-        keep: impl Fn(usize, usize) -> bool,
-        offset: Vector2<f64>,
-    ) -> Vec<Observation> {
-        let mut obs = Vec::new();
-        for (c, cam) in cameras.iter().enumerate() {
-            for (m, p) in markers.iter().enumerate().filter(|&(m, _)| keep(c, m)) {
-                if let Some(z) = cam.project(p) {
-                    obs.push(Observation {
-                        marker: m,
-                        camera: c,
-                        z: z + offset,
-                    });
-                }
-            }
-        }
-        obs
-    }
-
-    fn random_pose(subject: &Subject, r: &mut impl FnMut() -> f64) -> Vec<f64> {
-        let mut q = subject.a_pose(r() - 0.5, r() - 0.5, r() * std::f64::consts::TAU);
-        for j in &subject.joints {
-            // Within the middle of each range, away from the limits.
-            let (lo, hi) = (j.range[0], j.range[1]);
-            q[j.qpos] = lo + (0.2 + 0.6 * r()) * (hi - lo);
-        }
-        q
-    }
 
     #[test]
     fn marker_jacobian_matches_finite_differences() {
@@ -631,176 +485,6 @@ mod tests {
             }
         }
         assert!(worst < 1e-6, "worst Jacobian error {worst}");
-    }
-
-    /// The visibility terms' gradient (with reprojection) against central differences of the
-    /// cost, over random poses seen by a ring of cameras, where parts hide and half-hide markers;
-    /// on the root and trunk the gradient must be reprojection's alone.
-    #[test]
-    fn visibility_terms_gradient_matches_finite_differences() {
-        let s = Subject::humanoid("paper15").unwrap();
-        let rig = Rig::ring(4, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
-        let cfg = SolverConfig {
-            visibility: Some(VisibilityModel::default()),
-            ..Default::default()
-        };
-        let mut solver = PoseSolver::new(&s);
-        let mut r = rng(11);
-        let (mut checked, mut worst) = (0, 0.0f64);
-        for _ in 0..12 {
-            let q = random_pose(&s, &mut r);
-            let ms = markers_at(&s, &mut solver.data, &q);
-            // Every other marker seen (1 px off), the rest missed: both kinds of term.
-            let obs = projected(&rig.cameras, &ms, |c, m| (m + c) % 2 == 0, Vector2::new(1.0, -0.5));
-            let cost = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
-            let g = solver.g.clone();
-            let plain = SolverConfig::default();
-            let reproj = solver
-                .linearise(&s, &rig.cameras, &obs, None, &q, &plain, true)
-                .unwrap();
-            assert!(cost > reproj, "no visibility term is active");
-            let g_plain = solver.g.clone();
-            let h = 1e-6;
-            for dof in 0..s.nv {
-                // The terms move the limbs only: the root's and trunk's gradient is reprojection's.
-                if !solver.limb_dof[dof] {
-                    assert!((g[dof] - g_plain[dof]).abs() < 1e-9, "dof {dof} is not a limb's");
-                    continue;
-                }
-                let at = |sign: f64, solver: &mut PoseSolver| {
-                    let mut dq = vec![0.0; s.nv];
-                    dq[dof] = sign * h;
-                    let mut x = q.clone();
-                    s.integrate(&mut x, &dq);
-                    solver.linearise(&s, &rig.cameras, &obs, None, &x, &cfg, false).unwrap()
-                };
-                let fd = (at(1.0, &mut solver) - at(-1.0, &mut solver)) / (2.0 * h);
-                let err = (fd - g[dof]).abs() / (1.0 + g[dof].abs());
-                // A step that moves the nearest part past another one makes the cost kinked
-                // there; such dofs are rare and skipped, the rest must agree closely.
-                let kinked = {
-                    let c0 = solver.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, false).unwrap();
-                    let second = (at(1.0, &mut solver) + at(-1.0, &mut solver) - 2.0 * c0) / (h * h);
-                    second.abs() > 1e7
-                };
-                if !kinked {
-                    worst = worst.max(err);
-                    checked += 1;
-                }
-            }
-        }
-        let limb = solver.limb_dof.iter().filter(|&&l| l).count();
-        assert!(checked > 12 * limb * 9 / 10, "only {checked} dofs checked");
-        assert!(worst < 1e-4, "worst relative gradient error {worst}");
-    }
-
-    /// The visibility terms of a solver that listed the parts near each ray at an earlier,
-    /// nearby pose (or a far one) are bit for bit those of a fresh solver, which tests every
-    /// part; checked to fail when the lists are never rebuilt.
-    #[test]
-    fn near_part_lists_change_no_visibility_term() {
-        let s = Subject::humanoid("paper15").unwrap();
-        let rig = Rig::ring(3, 4.5, 2.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
-        let cfg = SolverConfig {
-            visibility: Some(VisibilityModel::default()),
-            ..Default::default()
-        };
-        let mut reused = PoseSolver::new(&s);
-        let mut r = rng(17);
-        let (mut kept, mut rebuilt) = (0, 0);
-        for _ in 0..10 {
-            let base = random_pose(&s, &mut r);
-            for step in [0.0, 0.005, 0.02, 0.3] {
-                let mut q = base.clone();
-                let dq: Vec<f64> = (0..s.nv).map(|_| (r() - 0.5) * 2.0 * step).collect();
-                s.integrate(&mut q, &dq);
-                s.clamp_to_limits(&mut q);
-                let ms = markers_at(&s, &mut reused.data, &q);
-                let obs = projected(&rig.cameras, &ms, |c, m| (m + c) % 3 != 0, Vector2::new(0.5, 0.5));
-                let before = reused.near.built_at().to_vec();
-                let cost = reused.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
-                if reused.near.built_at() == before {
-                    kept += 1;
-                } else {
-                    rebuilt += 1;
-                }
-                let mut fresh = PoseSolver::new(&s);
-                let expect = fresh.linearise(&s, &rig.cameras, &obs, None, &q, &cfg, true).unwrap();
-                assert_eq!(cost.to_bits(), expect.to_bits());
-                assert_eq!(reused.g, fresh.g);
-                assert_eq!(reused.h, fresh.h);
-            }
-        }
-        assert!(kept >= 10 && rebuilt >= 10, "kept {kept}, rebuilt {rebuilt}");
-    }
-
-    /// A marker that the association sees but the start pose hides behind a part swung in
-    /// front of it is brought into view by the solve with the visibility terms (checked to
-    /// fail without them: 1 of 10).
-    #[test]
-    fn visibility_solve_brings_a_seen_marker_into_view() {
-        let s = Subject::humanoid("paper15").unwrap();
-        let rig = Rig::ring(1, 4.5, 1.0, Point3::new(0.0, 0.0, 1.0), 640, 480, 60f64.to_radians());
-        let mut solver = PoseSolver::new(&s);
-        let vis = VisibilityModel::default();
-        let mut r = rng(5);
-        let (mut cases, mut fixed) = (0, 0);
-        for _ in 0..400 {
-            let truth = random_pose(&s, &mut r);
-            let ms = markers_at(&s, &mut solver.data, &truth);
-            let shapes = s.shapes(&solver.data);
-            let v = |m: usize, c: usize, shapes: &[trellis_model::shapes::Shape], ms: &[Point3<f64>]| {
-                vis.visibility(shapes, &ms[m], s.marker_bodies[m], &rig.cameras[c])
-            };
-            // A marker the truth shows camera 0 (v > 0.9) among the others it hides.
-            let Some(target) = (0..s.n_markers()).find(|&m| v(m, 0, &shapes, &ms) > 0.9) else {
-                continue;
-            };
-            // Start: the truth with the target's limb turned 40° somewhere it is hidden.
-            let mut start = truth.clone();
-            let mut hidden = false;
-            for dof in 6..s.nv {
-                for sign in [1.0, -1.0] {
-                    let mut dq = vec![0.0; s.nv];
-                    dq[dof] = sign * 40f64.to_radians();
-                    let mut x = truth.clone();
-                    s.integrate(&mut x, &dq);
-                    s.clamp_to_limits(&mut x);
-                    let mx = markers_at(&s, &mut solver.data, &x);
-                    let sx = s.shapes(&solver.data);
-                    // Hidden, and the target's own position barely moved (a part swung in front).
-                    if v(target, 0, &sx, &mx) < 0.05 && (mx[target] - ms[target]).norm() < 0.01 {
-                        start = x;
-                        hidden = true;
-                        break;
-                    }
-                }
-                if hidden {
-                    break;
-                }
-            }
-            if !hidden {
-                continue;
-            }
-            cases += 1;
-            let seen = |_, m| m == target || (m < target && v(m, 0, &shapes, &ms) > 0.5);
-            let obs = projected(&rig.cameras, &ms, seen, Vector2::zeros());
-            let cfg = SolverConfig {
-                visibility: Some(VisibilityModel::default()),
-                ..Default::default()
-            };
-            let sol = solver.solve(&s, &rig.cameras, &obs, None, &start, &cfg);
-            let m = markers_at(&s, &mut solver.data, &sol.qpos);
-            let sh = s.shapes(&solver.data);
-            if v(target, 0, &sh, &m) > 0.5 {
-                fixed += 1;
-            }
-            if cases == 10 {
-                break;
-            }
-        }
-        assert!(cases >= 5, "only {cases} cases found");
-        assert!(fixed * 10 >= cases * 8, "{fixed} of {cases} brought into view");
     }
 
     #[test]

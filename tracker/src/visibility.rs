@@ -15,6 +15,8 @@ use trellis_model::shapes::{Segment, Shape, Witness};
 /// See [`VisibilityModel::nearest_part`].
 #[derive(Clone, Copy, Debug)]
 pub struct Nearest {
+    /// Where the ray passes the part closest: the clearance (m), the points and the
+    /// clearance's gradient there.
     pub witness: Witness,
     /// Index of the part in the shapes given.
     pub part: usize,
@@ -151,6 +153,7 @@ impl NearParts {
     }
 }
 
+/// The soft visibility and detection probability of the likelihood (see the module's doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisibilityModel {
     /// λ_D: probability that a fully visible marker is detected.

@@ -34,6 +34,7 @@ const INF: f64 = f64::INFINITY;
 /// An optimal assignment with its dual variables.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LapSolution {
+    /// The assignment and its cost.
     pub assignment: Assignment,
     /// Row duals `u`.
     pub u: Vec<f64>,
@@ -104,6 +105,7 @@ pub struct LapWorkspace {
 }
 
 impl LapWorkspace {
+    /// An empty workspace (its buffers grow to the first problem).
     pub fn new() -> Self {
         Self::default()
     }

@@ -42,10 +42,12 @@ impl CostMatrix {
         Self { rows, cols, data }
     }
 
+    /// Number of rows.
     pub fn rows(&self) -> usize {
         self.rows
     }
 
+    /// Number of columns.
     pub fn cols(&self) -> usize {
         self.cols
     }
@@ -60,6 +62,7 @@ impl CostMatrix {
         &self.data[r * self.cols..(r + 1) * self.cols]
     }
 
+    /// Entry (r, c); panics outside the matrix.
     pub fn get(&self, r: usize, c: usize) -> f64 {
         assert!(
             r < self.rows && c < self.cols,
@@ -70,6 +73,7 @@ impl CostMatrix {
         self.data[r * self.cols + c]
     }
 
+    /// Sets entry (r, c); panics outside the matrix.
     pub fn set(&mut self, r: usize, c: usize, value: f64) {
         assert!(
             r < self.rows && c < self.cols,
