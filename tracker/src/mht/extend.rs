@@ -344,9 +344,9 @@ mod tests {
         let t = tracked_with(&standing().1, 0, TrackerConfig::default());
         let ctx = &t.ctx;
         let n = ctx.subject.n_markers();
-        let hidden = &ctx.limbs[1];
-        let half = &ctx.limbs[2];
-        // Limb 1 unseen; limb 2 seen in camera 1 only, by one marker.
+        // Two limbs with several markers: one unseen, the other seen by one marker in camera 1.
+        let mut several = ctx.limbs.iter().filter(|l| l.markers.len() > 1);
+        let (hidden, half) = (several.next().unwrap(), several.next().unwrap());
         let mut assoc: Vec<CameraAssociation> = vec![(0..n).map(Some).collect(); 2];
         for &m in hidden.markers.iter().chain(&half.markers) {
             assoc[0][m] = None;
