@@ -105,45 +105,42 @@ pub struct TrackerFlags {
     #[arg(long)]
     pub no_visibility_solve: bool,
     /// Levenberg–Marquardt iterations per pose solve, at most.
-    #[arg(long, value_name = "N", default_value_t = defaults().solver_iterations)]
+    #[arg(long, value_name = "N", default_value_t = defaults().solver.max_iterations)]
     pub solver_iterations: usize,
     /// Angular acceleration (rad/s²) that spreads the constant-velocity prediction.
-    #[arg(long, value_name = "RAD_PER_S2", default_value_t = defaults().accel_angular)]
+    #[arg(long, value_name = "RAD_PER_S2", default_value_t = defaults().motion.accel_angular)]
     pub accel_angular: f64,
     /// Linear acceleration (m/s²) that spreads the constant-velocity prediction.
-    #[arg(long, value_name = "M_PER_S2", default_value_t = defaults().accel_linear)]
+    #[arg(long, value_name = "M_PER_S2", default_value_t = defaults().motion.accel_linear)]
     pub accel_linear: f64,
     /// Floor (rad) on the prediction's angular uncertainty.
-    #[arg(long, value_name = "RAD", default_value_t = defaults().floor_angular)]
+    #[arg(long, value_name = "RAD", default_value_t = defaults().motion.floor_angular)]
     pub floor_angular: f64,
     /// Floor (m) on the prediction's positional uncertainty.
-    #[arg(long, value_name = "M", default_value_t = defaults().floor_linear)]
+    #[arg(long, value_name = "M", default_value_t = defaults().motion.floor_linear)]
     pub floor_linear: f64,
     /// Blur width w (m) of the soft visibility: clearance beyond which a body part no longer
     /// dims a marker.
-    #[arg(long, value_name = "M", default_value_t = defaults().blur)]
+    #[arg(long, value_name = "M", default_value_t = defaults().visibility.blur)]
     pub blur: f64,
     /// χ² gate (2 degrees of freedom) on a detection's innovation.
-    #[arg(long, value_name = "CHI2", default_value_t = defaults().gate)]
+    #[arg(long, value_name = "CHI2", default_value_t = defaults().association.gate)]
     pub gate: f64,
 }
 
 impl TrackerFlags {
     /// The tracker configuration these flags describe (everything else at its default).
     pub fn config(&self) -> TrackerConfig {
-        TrackerConfig {
-            states: self.states.max(1),
-            hypotheses: self.hypotheses.max(1),
-            visibility_solve: !self.no_visibility_solve,
-            solver_iterations: self.solver_iterations,
-            accel_angular: self.accel_angular,
-            accel_linear: self.accel_linear,
-            floor_angular: self.floor_angular,
-            floor_linear: self.floor_linear,
-            blur: self.blur,
-            gate: self.gate,
-            ..TrackerConfig::default()
-        }
+        let mut cfg = TrackerConfig::with_hypotheses(self.states.max(1), self.hypotheses.max(1));
+        cfg.visibility_solve = !self.no_visibility_solve;
+        cfg.solver.max_iterations = self.solver_iterations;
+        cfg.motion.accel_angular = self.accel_angular;
+        cfg.motion.accel_linear = self.accel_linear;
+        cfg.motion.floor_angular = self.floor_angular;
+        cfg.motion.floor_linear = self.floor_linear;
+        cfg.visibility.blur = self.blur;
+        cfg.association.gate = self.gate;
+        cfg
     }
 
     /// The same settings with I = J = 1: the single-hypothesis tracker.
@@ -157,12 +154,7 @@ impl TrackerFlags {
 
     /// The visibility model the tracker runs with under these flags (λ_D and the blur).
     pub fn visibility_model(&self) -> VisibilityModel {
-        let cfg = self.config();
-        VisibilityModel {
-            detect_prob: cfg.detect_prob,
-            blur: cfg.blur,
-            ..VisibilityModel::default()
-        }
+        self.config().visibility
     }
 }
 
