@@ -1,7 +1,8 @@
 //! Seeded choreography: dancer-like motion for the humanoid, one qpos per frame.
 //!
 //! A sequence opens with the subject standing in the standard A-pose (with a faint sway) at a
-//! random place and heading, then dances a random sequence of moves — spins, arm sweeps (also
+//! random place and heading — or in another start pose, or mid-dance ([`DanceConfig::start`],
+//! [`crate::start`]) — then dances a random sequence of moves — spins, arm sweeps (also
 //! behind the torso), one leg crossing behind the other, kicks, crouches, jumps, travel across
 //! the floor (steps and chassés), torso bends and twists with head turns.
 //!
@@ -39,8 +40,9 @@ pub mod stats;
 
 pub use stats::{marker_trajectories, motion_stats, MotionStats};
 
+use crate::start::{Start, StartPose};
 use layers::Sway;
-use pose::{a_pose_channels, rad, Limits, NCH};
+use pose::{a_pose_channels, rad, Limits, Pose, JOINT_NAMES, NCH, ROLL, YAW};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -102,6 +104,12 @@ pub struct DanceConfig {
     pub hold: f64,
     /// Amplitude (degrees) of the postural sway of trunk and head (default 0.4; 0 = none; ≤ 2).
     pub sway_deg: f64,
+    /// How the sequence opens: `"a-pose"` (default), `"t-pose"`, `"arms-down"`, `"relaxed"`
+    /// (weight on one leg, a trunk lean), held for `hold` seconds; `"mid-motion"` (no
+    /// calibration pose: the first frame is 2–7 s into the dance, after the hold); or `"any"`
+    /// (one of these five, drawn from the seed). The start has its own random stream: the
+    /// dance itself is the same whichever start is chosen.
+    pub start: StartPose,
 }
 
 impl Default for DanceConfig {
@@ -114,6 +122,7 @@ impl Default for DanceConfig {
             start_half_size: 1.0,
             hold: 1.0,
             sway_deg: 0.4,
+            start: StartPose::APose,
         }
     }
 }
@@ -170,8 +179,24 @@ pub struct Dance {
     pub airborne: Vec<bool>,
     /// Frames in which a hinge had to be clamped to its limit as a last resort (0 by design).
     pub clamped_frames: usize,
-    /// Start position (x, y) on the floor and heading (rad) of the opening A-pose.
+    /// Start position (x, y) on the floor and heading (rad) of the opening pose (of the
+    /// skipped opening, for a mid-motion start).
     pub start: [f64; 3],
+    /// The opening as resolved from [`DanceConfig::start`].
+    pub opening: Start,
+}
+
+/// Channel values of a held start pose at `heading`.
+fn start_channels(start: &Start, heading: f64) -> Pose {
+    let mut q = [0.0; NCH];
+    for (c, name) in JOINT_NAMES.iter().enumerate() {
+        if let Some((_, deg)) = start.angles.iter().find(|(n, _)| n == name) {
+            q[c] = rad(*deg);
+        }
+    }
+    q[YAW] = heading;
+    q[ROLL] = rad(start.roll_deg);
+    q
 }
 
 /// The dance: `round(duration × fps)` qpos vectors, frame k at time k / fps.
@@ -192,6 +217,12 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
     } else {
         0
     };
+    let opening = Start::resolve(cfg.start, seed, cfg.hold, subject);
+    // A mid-motion start plays the dance from its opening and drops the first frames.
+    let skip = match opening.kind {
+        StartPose::MidMotion => (opening.skip * fps).round() as usize,
+        _ => 0,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let h = cfg.start_half_size;
     let x0 = if h > 0.0 { rng.gen_range(-h..h) } else { 0.0 };
@@ -199,7 +230,10 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
     let heading = rng.gen_range(0.0..std::f64::consts::TAU);
     let sway = Sway::new(&mut rng, rad(cfg.sway_deg));
     let lim = Limits::new(subject, rad(2.0));
-    let start = a_pose_channels(subject, heading);
+    let start = match opening.kind {
+        StartPose::APose | StartPose::MidMotion | StartPose::Any => a_pose_channels(subject, heading),
+        _ => start_channels(&opening, heading),
+    };
     let probe = pose::FootProbe::new(subject);
     let mut planner = moves::Planner::new(
         rng,
@@ -217,7 +251,7 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
     let mut q = [0.0; NCH];
     let mut first_gait = 0;
     let mut first_groove = 0;
-    for k in 0..n {
+    for k in 0..n + skip {
         let t = k as f64 / fps;
         while planner.spline.ready_until() < t {
             planner.plan(body.position());
@@ -237,17 +271,30 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
         }
         sway.add(t, &mut q);
         let (qpos, info) = body.frame(t, &q);
+        if k < skip {
+            continue;
+        }
         frames.push(qpos);
         airborne.push(info.airborne);
         clamped_frames += info.clamped as usize;
     }
-    let end = n as f64 / fps;
-    let moves = planner.spans.into_iter().filter(|m| m.start < end).collect();
+    let (t0, end) = (skip as f64 / fps, (n + skip) as f64 / fps);
+    let moves = planner
+        .spans
+        .into_iter()
+        .filter(|m| m.start < end && m.end > t0)
+        .map(|m| MoveSpan {
+            start: m.start - t0,
+            end: m.end - t0,
+            ..m
+        })
+        .collect();
     Dance {
         frames,
         moves,
         airborne,
         clamped_frames,
         start: [x0, y0, heading],
+        opening,
     }
 }

@@ -338,10 +338,23 @@ impl ImageDetector {
         rays: &CameraRays,
         rng: &mut R,
     ) -> CameraFrame {
+        self.detect_with(sensor, renderer, rays, false, rng)
+    }
+
+    /// [`ImageDetector::detect`]; with `hide_markers` no marker is drawn (the subject out of
+    /// view, or every marker hidden), with the same random draws.
+    pub fn detect_with<R: Rng>(
+        &mut self,
+        sensor: &SensorSpec,
+        renderer: &Renderer,
+        rays: &CameraRays,
+        hide_markers: bool,
+        rng: &mut R,
+    ) -> CameraFrame {
         let n_markers = renderer.marker_count();
         self.drawn.clear();
         self.drawn
-            .extend((0..n_markers).map(|_| rng.gen::<f64>() < sensor.detect_prob));
+            .extend((0..n_markers).map(|_| rng.gen::<f64>() < sensor.detect_prob && !hide_markers));
         renderer.render_into(rays, Some(&self.drawn), &mut self.rendered);
 
         let cam = rays.camera();

@@ -3,11 +3,17 @@
 pub mod bvh;
 pub mod choreography;
 pub mod detect;
+pub mod draw;
+pub mod events;
 pub mod image_detect;
+pub mod mjcf;
 pub mod occlusion;
+pub mod population;
+pub mod random_rig;
 pub mod render;
 pub mod scene;
 pub mod simulate;
+pub mod start;
 
 pub use scene::{Overrides, Scene};
 pub use simulate::simulate;

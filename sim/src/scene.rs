@@ -1,7 +1,14 @@
-//! Scene files: what to simulate (subject, motion, rig, sensor, frame rate, duration, seed),
-//! as TOML with every field checked, and the command-line overrides applied on top.
+//! Scene files: what to simulate (subject, motion, rig, sensor, events, frame rate, duration,
+//! seed), as TOML with every field checked, and the command-line overrides applied on top.
+//!
+//! With none of the variation keys set (population subjects, start poses, sensor ranges,
+//! events, random rigs) a scene simulates exactly as it did before they existed. An error in
+//! a field set in the file names the file, its line and the field.
 use crate::bvh::BvhConfig;
 use crate::choreography::DanceConfig;
+use crate::draw::{salt, stream, Draw};
+use crate::events::EventsSpec;
+use crate::random_rig::RandomRigSpec;
 use nalgebra::Point3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -23,6 +30,9 @@ pub struct Scene {
     pub rig: RigSpec,
     #[serde(default)]
     pub sensor: SensorSpec,
+    /// Camera dropouts, exits and total occlusions (all off by default).
+    #[serde(default)]
+    pub events: EventsSpec,
     /// Folder of the scene file, for relative paths inside it.
     #[serde(skip)]
     pub dir: PathBuf,
@@ -53,10 +63,40 @@ pub struct SubjectSpec {
     /// …and each marker moved by N(0, mm²) per axis. All default to an exact match.
     #[serde(default)]
     pub marker_offset_mm: f64,
+    /// A subject from a population ([`crate::population`]): the standing height (m, a number
+    /// or `[min, max]`, e.g. `[1.50, 1.95]`); every length is scaled so the body, segment
+    /// factors included, is that tall. Conflicts with `scale` ≠ 1.
+    #[serde(default)]
+    pub stature_m: Option<Draw>,
+    /// Each segment lengthened by a factor uniform in 1 ± pct/100, shared by a left and a right
+    /// segment (0 = none; ≤ 15). Conflicts with `limb_length_pct` (its N(0, pct²) factors).
+    #[serde(default)]
+    pub segment_pct: f64,
+    /// Each marker slides along the skin (keeping its distance from the body's surface) by a
+    /// distance uniform over a disc of this radius (mm; 0 = none; ≤ 50).
+    #[serde(default)]
+    pub skin_offset_mm: f64,
+    /// Share of markers (each independently, 0–1) placed `misplaced_mm` off along the skin.
+    #[serde(default)]
+    pub misplaced_share: f64,
+    /// How far a misplaced marker is off (mm; a number or `[min, max]`; default [20, 30]).
+    #[serde(default = "default_misplaced")]
+    pub misplaced_mm: Draw,
 }
 
 fn one() -> f64 {
     1.0
+}
+
+fn default_misplaced() -> Draw {
+    Draw::Uniform(20.0, 30.0)
+}
+
+impl SubjectSpec {
+    /// True when a population key is set (then [`crate::population`] draws the subject).
+    pub fn population(&self) -> bool {
+        self.stature_m.is_some() || self.segment_pct > 0.0 || self.skin_offset_mm > 0.0 || self.misplaced_share > 0.0
+    }
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -114,6 +154,8 @@ pub enum RigSpec {
     },
     /// A calibrated rig from a file (`rig.toml` format), relative to the scene.
     File { path: PathBuf },
+    /// A random studio rig drawn from the seed ([`crate::random_rig`]).
+    Random(RandomRigSpec),
 }
 
 fn default_pair_count() -> usize {
@@ -124,8 +166,12 @@ fn default_target() -> [f64; 3] {
     [0.0, 0.0, 1.0]
 }
 
+/// The sensor. In a scene file `noise_px`, `detect_prob`, `false_alarms` and `merge_radius_px`
+/// are each a number or a range `[min, max]`, drawn uniformly per sequence (see
+/// [`SensorSpec::drawn`]); a range is kept in [`SensorSpec::ranges`] and the field holds its
+/// middle until it is drawn.
 #[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "SensorFile")]
 pub struct SensorSpec {
     /// Standard deviation of centroid noise (px; analytic detector).
     pub noise_px: f64,
@@ -135,6 +181,8 @@ pub struct SensorSpec {
     pub false_alarms: f64,
     /// Projections closer than this merge into one detection (px; analytic detector).
     pub merge_radius_px: f64,
+    /// Ranges the four values above are drawn from, per sequence.
+    pub ranges: SensorRanges,
     /// Which detector makes the detections.
     pub detector: Detector,
     /// Radius of the rendered marker spheres (m; images and the image detector).
@@ -162,6 +210,82 @@ pub enum Detector {
     Image,
 }
 
+/// `[min, max]` of each sensor value given as a range; `None` = the value is fixed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SensorRanges {
+    pub noise_px: Option<[f64; 2]>,
+    pub detect_prob: Option<[f64; 2]>,
+    pub false_alarms: Option<[f64; 2]>,
+    pub merge_radius_px: Option<[f64; 2]>,
+}
+
+impl SensorRanges {
+    pub fn any(&self) -> bool {
+        *self != SensorRanges::default()
+    }
+}
+
+/// `[sensor]` as written.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct SensorFile {
+    noise_px: Draw,
+    detect_prob: Draw,
+    false_alarms: Draw,
+    merge_radius_px: Draw,
+    detector: Detector,
+    marker_radius: f64,
+    threshold: u8,
+    pixel_noise: f64,
+    min_blob_area: usize,
+    supersample: u32,
+}
+
+impl Default for SensorFile {
+    fn default() -> Self {
+        let s = SensorSpec::default();
+        SensorFile {
+            noise_px: s.noise_px.into(),
+            detect_prob: s.detect_prob.into(),
+            false_alarms: s.false_alarms.into(),
+            merge_radius_px: s.merge_radius_px.into(),
+            detector: s.detector,
+            marker_radius: s.marker_radius,
+            threshold: s.threshold,
+            pixel_noise: s.pixel_noise,
+            min_blob_area: s.min_blob_area,
+            supersample: s.supersample,
+        }
+    }
+}
+
+impl From<SensorFile> for SensorSpec {
+    fn from(f: SensorFile) -> SensorSpec {
+        let range = |d: Draw| match d {
+            Draw::Uniform(a, b) => Some([a, b]),
+            Draw::Fixed(_) => None,
+        };
+        SensorSpec {
+            noise_px: f.noise_px.mid(),
+            detect_prob: f.detect_prob.mid(),
+            false_alarms: f.false_alarms.mid(),
+            merge_radius_px: f.merge_radius_px.mid(),
+            ranges: SensorRanges {
+                noise_px: range(f.noise_px),
+                detect_prob: range(f.detect_prob),
+                false_alarms: range(f.false_alarms),
+                merge_radius_px: range(f.merge_radius_px),
+            },
+            detector: f.detector,
+            marker_radius: f.marker_radius,
+            threshold: f.threshold,
+            pixel_noise: f.pixel_noise,
+            min_blob_area: f.min_blob_area,
+            supersample: f.supersample,
+        }
+    }
+}
+
 impl Default for SensorSpec {
     fn default() -> Self {
         SensorSpec {
@@ -169,6 +293,7 @@ impl Default for SensorSpec {
             detect_prob: 0.95,
             false_alarms: 1.0,
             merge_radius_px: 2.0,
+            ranges: SensorRanges::default(),
             detector: Detector::Analytic,
             marker_radius: 0.007,
             threshold: 90,
@@ -180,6 +305,24 @@ impl Default for SensorSpec {
 }
 
 impl SensorSpec {
+    /// The sensor of the sequence of `seed`: each value given as a range drawn uniformly from
+    /// it (each from its own stream), the others as they are; no ranges left.
+    pub fn drawn(&self, seed: u64) -> SensorSpec {
+        let r = &self.ranges;
+        let pick = |range: Option<[f64; 2]>, value: f64, k: u64| match range {
+            Some([a, b]) => Draw::Uniform(a, b).sample(&mut stream(seed, salt::SENSOR, k)),
+            None => value,
+        };
+        SensorSpec {
+            noise_px: pick(r.noise_px, self.noise_px, 0),
+            detect_prob: pick(r.detect_prob, self.detect_prob, 1),
+            false_alarms: pick(r.false_alarms, self.false_alarms, 2),
+            merge_radius_px: pick(r.merge_radius_px, self.merge_radius_px, 3),
+            ranges: SensorRanges::default(),
+            ..self.clone()
+        }
+    }
+
     /// The renderer's options for this sensor.
     pub fn render_options(&self) -> crate::render::RenderOptions {
         crate::render::RenderOptions {
@@ -211,12 +354,19 @@ impl Scene {
         Scene::from_toml(path, &text)
     }
 
-    /// Parses a scene; `path` names it in errors and anchors its relative paths.
+    /// Parses a scene; `path` names it in errors and anchors its relative paths. A bad value
+    /// set in the file is reported as `file:line: field: message`.
     pub fn from_toml(path: &Path, text: &str) -> Result<Scene> {
         let mut scene: Scene = parse_toml(path, text)?;
         scene.path = path.to_path_buf();
         scene.dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        scene.validate()?;
+        scene.validate().map_err(|e| match e {
+            Error::Invalid { path, field, msg } => match field_line(text, &field) {
+                Some(line) => Error::parse(&path, line, format!("{field}: {msg}")),
+                None => Error::Invalid { path, field, msg },
+            },
+            other => other,
+        })?;
         Ok(scene)
     }
 
@@ -233,12 +383,15 @@ impl Scene {
         }
         if let Some(v) = o.false_alarms {
             self.sensor.false_alarms = v;
+            self.sensor.ranges.false_alarms = None;
         }
         if let Some(v) = o.noise_px {
             self.sensor.noise_px = v;
+            self.sensor.ranges.noise_px = None;
         }
         if let Some(v) = o.detect_prob {
             self.sensor.detect_prob = v;
+            self.sensor.ranges.detect_prob = None;
         }
         if let Some(p) = &o.rig {
             // A path on the command line is relative to the working directory.
@@ -276,10 +429,11 @@ impl Scene {
                 };
             }
             RigSpec::Pair { count, .. } => *count = n,
+            RigSpec::Random(r) => r.count = n,
             RigSpec::File { .. } => {
                 return Err(self.invalid(
                     "rig",
-                    "--cameras sets the count of a generated rig (ring or pair), not of a rig file",
+                    "--cameras sets the count of a generated rig (ring, pair or random), not of a rig file",
                 ))
             }
         }
@@ -306,6 +460,47 @@ impl Scene {
         if !(sub.marker_offset_mm.is_finite() && (0.0..=50.0).contains(&sub.marker_offset_mm)) {
             return Err(self.invalid("subject.marker_offset_mm", "must be between 0 and 50 (mm)"));
         }
+        if let Some(d) = &sub.stature_m {
+            d.check(1.0, 2.5, " m")
+                .map_err(|m| self.invalid("subject.stature_m", &m))?;
+            if sub.scale != 1.0 {
+                return Err(self.invalid(
+                    "subject.stature_m",
+                    &format!(
+                        "conflicts with scale = {}: the stature sets the scale; give one of them",
+                        sub.scale
+                    ),
+                ));
+            }
+        }
+        if !(sub.segment_pct.is_finite() && (0.0..=15.0).contains(&sub.segment_pct)) {
+            return Err(self.invalid("subject.segment_pct", "must be between 0 and 15 (percent)"));
+        }
+        if sub.segment_pct > 0.0 && sub.limb_length_pct > 0.0 {
+            return Err(self.invalid(
+                "subject.segment_pct",
+                "conflicts with limb_length_pct: both vary the segments; give one of them",
+            ));
+        }
+        if !(sub.skin_offset_mm.is_finite() && (0.0..=50.0).contains(&sub.skin_offset_mm)) {
+            return Err(self.invalid("subject.skin_offset_mm", "must be between 0 and 50 (mm)"));
+        }
+        if !(sub.misplaced_share.is_finite() && (0.0..=1.0).contains(&sub.misplaced_share)) {
+            return Err(self.invalid("subject.misplaced_share", "must be a share between 0 and 1"));
+        }
+        sub.misplaced_mm
+            .check(0.0, 100.0, " mm")
+            .map_err(|m| self.invalid("subject.misplaced_mm", &m))?;
+        for (name, spec) in [
+            ("dropouts", &self.events.dropouts),
+            ("exits", &self.events.exits),
+            ("occlusions", &self.events.occlusions),
+        ] {
+            if let Some(e) = spec {
+                e.check()
+                    .map_err(|(f, m)| self.invalid(&format!("events.{name}.{f}"), &m))?;
+            }
+        }
         if !positive(self.fps) {
             return Err(self.invalid("fps", "must be a positive number of frames per second"));
         }
@@ -316,6 +511,19 @@ impl Scene {
             return Err(self.invalid("duration", "is shorter than one frame"));
         }
         let s = &self.sensor;
+        let ranged = [
+            ("sensor.noise_px", s.ranges.noise_px, 1e6, "px"),
+            ("sensor.detect_prob", s.ranges.detect_prob, 1.0, ""),
+            ("sensor.false_alarms", s.ranges.false_alarms, 1e6, " per camera-frame"),
+            ("sensor.merge_radius_px", s.ranges.merge_radius_px, 1e6, " px"),
+        ];
+        for (field, range, hi, unit) in ranged {
+            if let Some([a, b]) = range {
+                Draw::Uniform(a, b)
+                    .check(0.0, hi, unit)
+                    .map_err(|m| self.invalid(field, &m))?;
+            }
+        }
         if !(s.noise_px.is_finite() && s.noise_px >= 0.0) {
             return Err(self.invalid("sensor.noise_px", "must be a number ≥ 0"));
         }
@@ -371,6 +579,7 @@ impl Scene {
                 self.check_generated(*radius, *height, target, image, *hfov_deg)?
             }
             RigSpec::File { .. } => {}
+            RigSpec::Random(r) => r.check().map_err(|(f, m)| self.invalid(&format!("rig.{f}"), &m))?,
         }
         Ok(())
     }
@@ -398,7 +607,16 @@ impl Scene {
 
     /// Builds the rig the scene describes.
     pub fn build_rig(&self) -> Result<Rig> {
-        match &self.rig {
+        self.build_rig_drawn().map(|(rig, _)| rig)
+    }
+
+    /// [`Scene::build_rig`], with what a random rig drew.
+    pub fn build_rig_drawn(&self) -> Result<(Rig, Option<trellis_model::truth::RigVariation>)> {
+        if let RigSpec::Random(r) = &self.rig {
+            let (rig, record) = r.build(self.seed);
+            return Ok((rig, Some(record)));
+        }
+        let rig = match &self.rig {
             RigSpec::Ring {
                 count,
                 radius,
@@ -435,7 +653,9 @@ impl Scene {
                 Ok(rig)
             }
             RigSpec::File { path } => Rig::load(&self.dir.join(path)),
-        }
+            RigSpec::Random(_) => unreachable!("drawn above"),
+        }?;
+        Ok((rig, None))
     }
 
     /// The marker names the scene asks for.
@@ -465,4 +685,37 @@ impl Scene {
             other => other,
         })
     }
+}
+
+/// The line (1-based) of `text` where the dotted `field` (`sensor.noise_px`,
+/// `events.dropouts.seconds`) — or, failing that, the deepest table or key on its path — is
+/// written; `None` when nothing of it is in the file.
+pub fn field_line(text: &str, field: &str) -> Option<usize> {
+    let parts: Vec<&str> = field.split('.').collect();
+    let clean = |k: &str| k.trim().trim_matches('"').trim_matches('\'').to_string();
+    let matched = |path: &[String]| path.len() <= parts.len() && path.iter().zip(&parts).all(|(a, b)| a == b);
+    let mut table: Vec<String> = Vec::new();
+    let mut best: Option<(usize, usize)> = None;
+    let mut consider = |path: &[String], line: usize| {
+        if matched(path) && best.is_none_or(|(depth, _)| path.len() > depth) {
+            best = Some((path.len(), line));
+        }
+    };
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.starts_with('[') {
+            let inner = line.trim_start_matches('[');
+            let inner = inner.split(']').next().unwrap_or("");
+            table = inner.split('.').map(clean).collect();
+            consider(&table, i + 1);
+        } else if let Some((key, _)) = line.split_once('=') {
+            if key.trim_start().starts_with('#') {
+                continue;
+            }
+            let mut path = table.clone();
+            path.extend(key.split('.').map(clean));
+            consider(&path, i + 1);
+        }
+    }
+    best.filter(|&(depth, _)| depth > 0).map(|(_, line)| line)
 }

@@ -12,39 +12,22 @@
 //! as without images.
 use crate::choreography;
 use crate::detect::{detect, CameraFrame};
+use crate::events::Schedule;
 use crate::image_detect::ImageDetector;
 use crate::occlusion::Occluder;
+use crate::population;
 use crate::render::{CameraImage, CameraRays, Rendered, Renderer};
+use crate::scene::SensorSpec;
 use crate::scene::{Detector, MotionSpec, Scene};
+use crate::start::{Start, StartPose};
 use nalgebra::Point3;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use trellis_model::detections::{CameraMeta, Frame, Meta, FORMAT, FORMAT_VERSION};
+use trellis_model::truth::{SensorVariation, StartVariation, Variation};
 use trellis_model::{Error, Observations, Result, Rig, Sequence, Subject, Truth};
 
-/// The subject as simulated when the scene asks for a mismatch: the scene's model perturbed
-/// by its options (seeded); `None` when it matches the model exactly.
-fn mismatched_subject(scene: &Scene, nominal: &Subject) -> Option<Subject> {
-    let sub = &scene.subject;
-    if sub.scale == 1.0 && sub.limb_length_pct == 0.0 && sub.marker_offset_mm == 0.0 {
-        return None;
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ MISMATCH_SALT);
-    let limb_sd = sub.limb_length_pct / 100.0;
-    let nb = nominal.model.ffi().nbody as usize;
-    let limb: Vec<f64> = (0..nb)
-        .map(|_| limb_sd * rng.sample::<f64, _>(rand_distr::StandardNormal))
-        .collect();
-    let mm = sub.marker_offset_mm / 1000.0;
-    let offsets: Vec<nalgebra::Vector3<f64>> = (0..nominal.n_markers())
-        .map(|_| nalgebra::Vector3::from_fn(|_, _| mm * rng.sample::<f64, _>(rand_distr::StandardNormal)))
-        .collect();
-    Some(nominal.perturbed(sub.scale, &limb, &offsets))
-}
-
-/// Salt of the subject-mismatch random stream.
-const MISMATCH_SALT: u64 = 0x6d69_736d_6174_6368;
 /// Salt that separates the detector's random streams from the choreography's.
 const DETECT_SALT: u64 = 0x7472_656c_6c69_7331;
 /// Frames per parallel work item: large enough to amortise the Embree device set-up.
@@ -70,13 +53,25 @@ pub fn simulate_with_images(
 
 fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn Fn(usize) + Sync)) -> Result<Sequence> {
     let nominal = scene.build_subject()?;
-    let perturbed = mismatched_subject(scene, &nominal);
-    let subject = perturbed.as_ref().unwrap_or(&nominal);
-    let rig = scene.build_rig()?;
+    let varied = population::vary(&scene.subject, &nominal, scene.seed)?;
+    let subject = varied.as_ref().map_or(&nominal, |v| &v.subject);
+    let (rig, rig_drawn) = scene.build_rig_drawn()?;
+    let sensor = scene.sensor.drawn(scene.seed);
     let n = scene.frames();
-    let poses = match &scene.motion {
-        MotionSpec::Dance(cfg) => choreography::generate(subject, cfg, scene.fps, scene.duration, scene.seed),
-        MotionSpec::Bvh(cfg) => crate::bvh::play(subject, cfg, &scene.dir, scene.fps, scene.duration)?,
+    let (poses, start, asked) = match &scene.motion {
+        MotionSpec::Dance(cfg) => {
+            let dance = choreography::choreograph(subject, cfg, scene.fps, scene.duration, scene.seed);
+            (dance.frames, dance.opening, cfg.start)
+        }
+        MotionSpec::Bvh(cfg) => {
+            let (frames, start) = crate::bvh::play(subject, cfg, &scene.dir, scene.fps, scene.duration, scene.seed)?;
+            (frames, start, cfg.start_pose)
+        }
+    };
+    let schedule = if scene.events.is_off() {
+        Schedule::none()
+    } else {
+        Schedule::new(&scene.events, scene.seed, scene.fps, n, rig.cameras.len())
     };
     if poses.len() != n {
         return Err(Error::Model(format!(
@@ -95,7 +90,16 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
     let chunks: Vec<Vec<FrameOut>> = poses
         .par_chunks(CHUNK)
         .enumerate()
-        .map(|(ci, chunk)| simulate_chunk(scene, subject, &rig, ci * CHUNK, chunk, images.as_ref(), progress))
+        .map(|(ci, chunk)| {
+            let ctx = Context {
+                scene,
+                sensor: &sensor,
+                schedule: &schedule,
+                subject,
+                rig: &rig,
+            };
+            simulate_chunk(&ctx, ci * CHUNK, chunk, images.as_ref(), progress)
+        })
         .collect::<Result<_>>()?;
     let mut observations = Observations {
         frames: Vec::with_capacity(n),
@@ -110,6 +114,22 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
         truth.visibility.push(f.visibility);
     }
     truth.poses = poses;
+    let variation = Variation {
+        subject: varied.as_ref().map(|v| v.record.clone()),
+        start: (asked != StartPose::APose).then(|| start_record(&start, scene.fps)),
+        sensor: scene.sensor.ranges.any().then(|| SensorVariation {
+            noise_px: sensor.noise_px,
+            detect_prob: sensor.detect_prob,
+            false_alarms: sensor.false_alarms,
+            merge_radius_px: sensor.merge_radius_px,
+        }),
+        dropouts: schedule.dropouts.clone(),
+        exits: schedule.exits.clone(),
+        occlusions: schedule.occlusions.clone(),
+        rig: rig_drawn,
+    };
+    truth.variation = (!variation.is_empty()).then_some(variation);
+    truth.subject_xml = varied.as_ref().map(|v| v.xml.clone());
     let meta = Meta {
         format: FORMAT.into(),
         version: FORMAT_VERSION,
@@ -139,6 +159,29 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
         observations,
         truth,
     })
+}
+
+/// What was drawn for the opening, for `truth/variation.toml`.
+fn start_record(start: &Start, fps: f64) -> StartVariation {
+    let mut angles_deg: std::collections::BTreeMap<String, f64> = start.angles.iter().cloned().collect();
+    if start.roll_deg != 0.0 {
+        angles_deg.insert("pelvis_roll".into(), start.roll_deg);
+    }
+    StartVariation {
+        kind: start.kind.name().into(),
+        skipped_s: (start.skip > 0.0).then(|| (start.skip * fps).round() / fps),
+        angles_deg,
+    }
+}
+
+/// What every chunk of a simulation shares.
+struct Context<'a> {
+    scene: &'a Scene,
+    /// The sensor as drawn for this sequence.
+    sensor: &'a SensorSpec,
+    schedule: &'a Schedule,
+    subject: &'a Subject,
+    rig: &'a Rig,
 }
 
 /// What a chunk needs to render: the cameras' rays and where the images go.
@@ -190,14 +233,13 @@ struct FrameOut {
 }
 
 fn simulate_chunk(
-    scene: &Scene,
-    subject: &Subject,
-    rig: &Rig,
+    ctx: &Context<'_>,
     first: usize,
     poses: &[Vec<f64>],
     images: Option<&Images<'_>>,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<FrameOut>> {
+    let (scene, sensor, subject, rig) = (ctx.scene, ctx.sensor, ctx.subject, ctx.rig);
     let embree = |e| Error::Model(format!("Embree: {e}"));
     let mut data = subject.data();
     subject.set_pose(&mut data, &poses[0]);
@@ -206,7 +248,7 @@ fn simulate_chunk(
     let mut imaging = match images {
         Some(images) => Some(Imaging {
             images,
-            renderer: Renderer::new(&template, subject.n_markers(), scene.sensor.render_options()).map_err(embree)?,
+            renderer: Renderer::new(&template, subject.n_markers(), sensor.render_options()).map_err(embree)?,
             detectors: rig.cameras.iter().map(|_| ImageDetector::new()).collect(),
             rendered: rig.cameras.iter().map(|_| Rendered::default()).collect(),
         }),
@@ -218,36 +260,50 @@ fn simulate_chunk(
         let markers = subject.markers(&data);
         let shapes = subject.shapes(&data);
         occluder.update(&shapes);
-        let visibility = occluder.visibility(&markers, &rig.cameras);
+        let frame = first + k;
+        let mut visibility = occluder.visibility(&markers, &rig.cameras);
+        // An exit or a total occlusion: no camera sees any marker (false alarms go on).
+        let hidden = ctx.schedule.hidden(frame);
+        if hidden {
+            visibility.fill(false);
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ DETECT_SALT);
-        rng.set_stream((first + k) as u64);
+        rng.set_stream(frame as u64);
         let nc = rig.cameras.len();
-        let cameras = match imaging.as_mut() {
+        let mut cameras: Vec<CameraFrame> = match imaging.as_mut() {
             None => rig
                 .cameras
                 .iter()
                 .enumerate()
-                .map(|(c, cam)| detect(&scene.sensor, cam, &markers, |m| visibility[m * nc + c], &mut rng))
+                .map(|(c, cam)| detect(sensor, cam, &markers, |m| visibility[m * nc + c], &mut rng))
                 .collect(),
             Some(im) => {
                 im.renderer.update(&shapes, &markers);
                 let mut frames = Vec::with_capacity(nc);
                 for (c, cam) in rig.cameras.iter().enumerate() {
-                    frames.push(match scene.sensor.detector {
-                        Detector::Analytic => {
-                            detect(&scene.sensor, cam, &markers, |m| visibility[m * nc + c], &mut rng)
-                        }
+                    frames.push(match sensor.detector {
+                        Detector::Analytic => detect(sensor, cam, &markers, |m| visibility[m * nc + c], &mut rng),
                         Detector::Image => {
-                            im.detectors[c].detect(&scene.sensor, &im.renderer, &im.images.rays[c], &mut rng)
+                            im.detectors[c].detect_with(sensor, &im.renderer, &im.images.rays[c], hidden, &mut rng)
                         }
                     });
                 }
                 if let Some(sink) = im.images.sink {
-                    im.emit(scene.sensor.detector, first + k, sink)?;
+                    im.emit(sensor.detector, frame, sink)?;
                 }
                 frames
             }
         };
+        // A dropped camera delivers nothing; its detections were still made, so the other
+        // cameras' random draws are those of a sequence without the dropout.
+        for (c, cam) in cameras.iter_mut().enumerate() {
+            if ctx.schedule.dropped(frame, c) {
+                *cam = CameraFrame::default();
+                for m in 0..markers.len() {
+                    visibility[m * nc + c] = false;
+                }
+            }
+        }
         out.push(FrameOut {
             cameras,
             markers,

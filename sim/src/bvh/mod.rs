@@ -10,8 +10,9 @@
 //!   head orientations (a damped Gauss–Newton fit per frame, within the joint limits), stands
 //!   on the floor as the file's feet do.
 //!
-//! A sequence opens like a generated dance: the standard A-pose at the place and heading of
-//! the motion's first frame, blended over `blend` seconds into the motion. During the blend
+//! A sequence opens like a generated dance: the standard A-pose (or the scene's start pose,
+//! [`crate::start`]) at the place and heading of the motion's first frame, blended over
+//! `blend` seconds into the motion; a mid-motion start has no blend at all. During the blend
 //! the motion's clock eases in (it runs at speed t/blend, so it has played blend/2 seconds
 //! when the blend ends) so neither the pose nor its velocity jumps.
 //!
@@ -27,6 +28,7 @@ pub use fk::{Clip, SkeletonPose, World};
 pub use parse::{Bvh, Channel, Joint};
 pub use retarget::{JointMap, Role};
 
+use crate::start::{Start, StartPose};
 use nalgebra::{UnitQuaternion, Vector3};
 use retarget::{facing, placed, FootLevel, Humanoid, Target};
 use serde::Deserialize;
@@ -70,30 +72,103 @@ impl TryFrom<ScaleSpec> for Scale {
 
 /// Settings of BVH playback (a scene file's `[motion]` table with `kind = "bvh"`).
 #[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "BvhFile")]
 pub struct BvhConfig {
     /// The BVH file, relative to the scene.
     pub file: PathBuf,
     /// How the file's lengths become metres (default: match the subject's standing height).
-    #[serde(default)]
     pub scale: Scale,
     /// Seconds of blend from the A-pose into the motion (1.0).
-    #[serde(default = "default_blend")]
     pub blend: f64,
     /// Seconds into the motion (after any skipped frames) where playback starts (0).
-    #[serde(default)]
     pub from: f64,
     /// Where (x, y, m) the motion's first frame puts the pelvis; by default the motion's
     /// path is centred on the origin.
-    #[serde(default)]
     pub start: Option<[f64; 2]>,
     /// Heading (degrees about z, 0 faces +x) of the first frame; by default the file's own.
-    #[serde(default)]
     pub heading_deg: Option<f64>,
     /// Frames at the start of the file that are not motion; by default 1 if the first row is
     /// written with bare integers (the CMU converter's T-pose), else 0.
-    #[serde(default)]
     pub skip_frames: Option<usize>,
+    /// The pose the sequence opens in and blends from (a scene's `start = "t-pose"`, or
+    /// `start_pose` beside a `start = [x, y]` place): as a dance's [`crate::choreography::DanceConfig::start`];
+    /// `"mid-motion"` plays the motion from its first frame with no blend.
+    pub start_pose: StartPose,
+}
+
+/// `[motion]` of a BVH scene as written: `start` is a place `[x, y]` or a start pose's name.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BvhFile {
+    file: PathBuf,
+    #[serde(default)]
+    scale: Scale,
+    #[serde(default = "default_blend")]
+    blend: f64,
+    #[serde(default)]
+    from: f64,
+    #[serde(default)]
+    start: Option<PlaceOrPose>,
+    #[serde(default)]
+    start_pose: Option<StartPose>,
+    #[serde(default)]
+    heading_deg: Option<f64>,
+    #[serde(default)]
+    skip_frames: Option<usize>,
+}
+
+enum PlaceOrPose {
+    Place([f64; 2]),
+    Pose(StartPose),
+}
+
+impl<'de> Deserialize<'de> for PlaceOrPose {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<PlaceOrPose, D::Error> {
+        use serde::de::{self, IntoDeserializer, SeqAccess, Visitor};
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = PlaceOrPose;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a place [x, y] (m) or a start pose (\"a-pose\", \"t-pose\", \"arms-down\", \"relaxed\", \"mid-motion\", \"any\")")
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> std::result::Result<PlaceOrPose, E> {
+                StartPose::deserialize(v.into_deserializer()).map(PlaceOrPose::Pose)
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> std::result::Result<PlaceOrPose, A::Error> {
+                let x = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(0, &self))?;
+                let y = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(1, &self))?;
+                if seq.next_element::<f64>()?.is_some() {
+                    return Err(de::Error::invalid_length(3, &self));
+                }
+                Ok(PlaceOrPose::Place([x, y]))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl TryFrom<BvhFile> for BvhConfig {
+    type Error = String;
+    fn try_from(f: BvhFile) -> std::result::Result<BvhConfig, String> {
+        let (start, pose) = match f.start {
+            Some(PlaceOrPose::Place(p)) => (Some(p), None),
+            Some(PlaceOrPose::Pose(p)) => (None, Some(p)),
+            None => (None, None),
+        };
+        if pose.is_some() && f.start_pose.is_some() {
+            return Err("give the start pose once: `start = \"…\"` or `start_pose = \"…\"`".into());
+        }
+        Ok(BvhConfig {
+            file: f.file,
+            scale: f.scale,
+            blend: f.blend,
+            from: f.from,
+            start,
+            heading_deg: f.heading_deg,
+            skip_frames: f.skip_frames,
+            start_pose: pose.or(f.start_pose).unwrap_or_default(),
+        })
+    }
 }
 
 /// How far (m) from the origin a joint may be.
@@ -114,6 +189,7 @@ impl BvhConfig {
             start: None,
             heading_deg: None,
             skip_frames: None,
+            start_pose: StartPose::APose,
         }
     }
 
@@ -159,17 +235,30 @@ pub struct Playback {
     /// The placement of the file's (Z-up, scaled) world in the scene: a turn about z, then a shift.
     pub yaw: f64,
     pub shift: Vector3<f64>,
-    /// The opening A-pose.
+    /// The opening pose (the A-pose unless the start says otherwise; empty for mid-motion).
     pub a_pose: Vec<f64>,
     /// Per frame, the root-mean-square error (m) of the humanoid's limb segments against its
     /// own lengths along the file's directions (0 where the joints can follow exactly).
     pub fit_rms: Vec<f64>,
 }
 
-/// Reads the scene's BVH file and retargets it: `round(duration × fps)` qpos vectors.
-pub fn play(subject: &Subject, cfg: &BvhConfig, scene_dir: &Path, fps: f64, duration: f64) -> Result<Vec<Vec<f64>>> {
+/// Reads the scene's BVH file and retargets it: `round(duration × fps)` qpos vectors, opening
+/// as `cfg.start_pose` resolves for `seed`; also returns the resolved start.
+pub fn play(
+    subject: &Subject,
+    cfg: &BvhConfig,
+    scene_dir: &Path,
+    fps: f64,
+    duration: f64,
+    seed: u64,
+) -> Result<(Vec<Vec<f64>>, Start)> {
     let bvh = Bvh::load(&scene_dir.join(&cfg.file))?;
-    Ok(Retargeter::new(subject, &bvh, cfg)?.play(fps, duration)?.frames)
+    let start = Start::resolve(cfg.start_pose, seed, 0.0, subject);
+    let frames = Retargeter::new(subject, &bvh, cfg)?
+        .with_start(start.clone())
+        .play(fps, duration)?
+        .frames;
+    Ok((frames, start))
 }
 
 /// The file, its skeleton's mapping onto the humanoid, and the scale.
@@ -187,6 +276,8 @@ pub struct Retargeter<'a> {
     rest_heading: f64,
     feet: FootLevel,
     humanoid: Humanoid<'a>,
+    /// The opening pose (the A-pose by default).
+    start: Start,
 }
 
 impl<'a> Retargeter<'a> {
@@ -273,7 +364,17 @@ impl<'a> Retargeter<'a> {
             rest_heading,
             feet,
             humanoid,
+            start: Start::a_pose(),
         })
+    }
+
+    /// Opens the playback with `start` instead of the A-pose; mid-motion drops the blend.
+    pub fn with_start(mut self, start: Start) -> Self {
+        if start.kind == StartPose::MidMotion {
+            self.cfg.blend = 0.0;
+        }
+        self.start = start;
+        self
     }
 
     /// The motion clock of output frame k at `fps` (s from the clip's first frame) and the
@@ -391,9 +492,14 @@ impl<'a> Retargeter<'a> {
             motion.push(grounded);
             lifts.push(lift);
         }
-        // The opening A-pose where the motion starts, blended into it.
+        // The opening pose where the motion starts, blended into it.
         let heading = self.humanoid.heading(&motion[0]);
-        play.a_pose = self.humanoid.subject.a_pose(motion[0][0], motion[0][1], heading);
+        let subject = self.humanoid.subject;
+        play.a_pose = match self.start.kind {
+            StartPose::APose | StartPose::Any => subject.a_pose(motion[0][0], motion[0][1], heading),
+            StartPose::MidMotion => Vec::new(),
+            _ => self.start.qpos(subject, motion[0][0], motion[0][1], heading),
+        };
         for (k, m) in motion.into_iter().enumerate() {
             let w = play.weights[k];
             if w >= 1.0 {
