@@ -106,7 +106,8 @@ pub struct DanceConfig {
     pub sway_deg: f64,
     /// How the sequence opens: `"a-pose"` (default), `"t-pose"`, `"arms-down"`, `"relaxed"`
     /// (weight on one leg, a trunk lean), held for `hold` seconds; `"mid-motion"` (no
-    /// calibration pose: the first frame is 2–7 s into the dance, after the hold); or `"any"`
+    /// calibration pose: the first frame is 2–7 s into the dance after the hold, moved on by up
+    /// to 2 s more to where the body is moving); or `"any"`
     /// (one of these five, drawn from the seed). The start has its own random stream: the
     /// dance itself is the same whichever start is chosen.
     pub start: StartPose,
@@ -186,6 +187,25 @@ pub struct Dance {
     pub opening: Start,
 }
 
+/// How far past the drawn skip (s) a mid-motion start looks for the body moving.
+const MID_MOTION_SEARCH: f64 = 2.0;
+/// A mid-motion start's first frame has a hinge turning at least this fast (rad/s, ~30°/s).
+const MOVING: f64 = 0.5;
+
+/// The first frame (at most `search`) from which some hinge turns faster than [`MOVING`].
+fn moving_from(frames: &[Vec<f64>], lim: &Limits, fps: f64, search: usize) -> usize {
+    let speed = |k: usize| {
+        lim.qidx
+            .iter()
+            .flatten()
+            .map(|&i| (frames[k + 1][i] - frames[k][i]).abs() * fps)
+            .fold(0.0, f64::max)
+    };
+    (0..search.min(frames.len().saturating_sub(1)))
+        .find(|&k| speed(k) > MOVING)
+        .unwrap_or(0)
+}
+
 /// Channel values of a held start pose at `heading`.
 fn start_channels(start: &Start, heading: f64) -> Pose {
     let mut q = [0.0; NCH];
@@ -217,11 +237,16 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
     } else {
         0
     };
-    let opening = Start::resolve(cfg.start, seed, cfg.hold, subject);
-    // A mid-motion start plays the dance from its opening and drops the first frames.
-    let skip = match opening.kind {
-        StartPose::MidMotion => (opening.skip * fps).round() as usize,
-        _ => 0,
+    let mut opening = Start::resolve(cfg.start, seed, cfg.hold, subject);
+    // A mid-motion start plays the dance from its opening and drops the first frames: at
+    // least the drawn skip, then on to where the body is moving (a held key is still a
+    // pose to calibrate from), looking up to `MID_MOTION_SEARCH` seconds further.
+    let (skip, search) = match opening.kind {
+        StartPose::MidMotion => (
+            (opening.skip * fps).round() as usize,
+            (MID_MOTION_SEARCH * fps).round() as usize,
+        ),
+        _ => (0, 0),
     };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let h = cfg.start_half_size;
@@ -247,11 +272,11 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
     let mut body = contact::Body::new(subject, &lim, fps, cfg.volume_half_size, [x0, y0]);
     let mut frames = Vec::with_capacity(n);
     let mut airborne = Vec::with_capacity(n);
-    let mut clamped_frames = 0;
     let mut q = [0.0; NCH];
     let mut first_gait = 0;
     let mut first_groove = 0;
-    for k in 0..n + skip {
+    let mut clamped = Vec::with_capacity(n + search);
+    for k in 0..n + skip + search {
         let t = k as f64 / fps;
         while planner.spline.ready_until() < t {
             planner.plan(body.position());
@@ -276,7 +301,21 @@ pub fn choreograph(subject: &Subject, cfg: &DanceConfig, fps: f64, duration: f64
         }
         frames.push(qpos);
         airborne.push(info.airborne);
-        clamped_frames += info.clamped as usize;
+        clamped.push(info.clamped);
+    }
+    let first = if search > 0 {
+        moving_from(&frames, &lim, fps, search)
+    } else {
+        0
+    };
+    frames.drain(..first);
+    frames.truncate(n);
+    airborne.drain(..first);
+    airborne.truncate(n);
+    let clamped_frames = clamped.iter().skip(first).take(n).filter(|&&c| c).count();
+    let skip = skip + first;
+    if opening.kind == StartPose::MidMotion {
+        opening.skip = skip as f64 / fps;
     }
     let (t0, end) = (skip as f64 / fps, (n + skip) as f64 / fps);
     let moves = planner

@@ -2,10 +2,11 @@
 //! lengths and marker sites of the simulated body written in, everything else (comments,
 //! joints, limits, names) kept as it was.
 //!
-//! The simulated body itself is [`Subject::perturbed`] (MuJoCo's compiled model, edited in
-//! place); the text is its record. The record is checked by compiling it: if the file sets
-//! positions or sizes in ways this rewrite does not follow (defaults classes, frames), the
-//! simulation stops with an error rather than write a truth that is not the simulated body.
+//! The simulated body is compiled from that text, so `truth/subject.xml` is exactly the body
+//! that was simulated (MuJoCo derives the rest — inertial frames, which it also uses to place
+//! a body's only geom — as for any model). The text is checked against [`Subject::perturbed`]
+//! (the compiled nominal model edited in place): if the file sets positions or sizes in ways
+//! this rewrite does not follow (defaults classes, frames), the simulation stops with an error.
 use mujoco_rs::prelude::*;
 use nalgebra::Vector3;
 use std::ops::Range;
@@ -21,26 +22,31 @@ pub struct BodyEdit<'a> {
     pub offsets: &'a [Vector3<f64>],
 }
 
-/// Writes the nominal subject's MJCF with `edit` applied, headed by `comment`, and checks that
-/// it compiles to `varied` (the body as simulated).
-pub fn varied_xml(nominal: &Subject, edit: &BodyEdit<'_>, varied: &Subject, comment: &str) -> Result<String> {
+/// The nominal subject with `edit` applied, compiled from its MJCF (`Subject::xml`).
+pub fn varied_subject(nominal: &Subject, edit: &BodyEdit<'_>) -> Result<Subject> {
     let text = rewrite(nominal, edit).map_err(|m| Error::Model(format!("writing truth/subject.xml: {m}")))?;
     let compiled = MjModel::from_xml_string(&text)
         .map_err(|e| Error::Model(format!("truth/subject.xml does not compile: {e}")))?;
-    let worst = largest_difference(&compiled, &varied.model);
+    let expected = nominal.perturbed(edit.scale, edit.limb, edit.offsets);
+    let worst = largest_difference(&compiled, &expected.model);
     if worst > 1e-9 {
         return Err(Error::Model(format!(
             "the subject model sets positions or sizes this simulator cannot rewrite (defaults classes or frames?): truth/subject.xml would differ from the simulated body by {worst:.2e} m; give every body, geom and site its pos/size/fromto explicitly"
         )));
     }
+    Subject::from_model(compiled, &text, &nominal.marker_names)
+}
+
+/// MJCF text with an XML comment put first (after an XML declaration, if any).
+pub fn with_comment(text: &str, comment: &str) -> String {
     let header = format!("<!-- {} -->\n", comment.replace("--", "–"));
-    Ok(match text.strip_prefix("<?xml") {
+    match text.strip_prefix("<?xml") {
         Some(_) => {
             let end = text.find("?>").map_or(0, |i| i + 2);
             format!("{}\n{header}{}", &text[..end], text[end..].trim_start_matches('\n'))
         }
         None => format!("{header}{text}"),
-    })
+    }
 }
 
 /// Largest difference of body, geom and site placements and geom sizes between two models.

@@ -18,7 +18,7 @@
 //! Every value comes from the subject's own salted streams (stature, segments, each marker),
 //! and all of them are recorded ([`SubjectVariation`]) with the varied body's MJCF.
 use crate::draw::{salt, stream};
-use crate::mjcf::{varied_xml, BodyEdit};
+use crate::mjcf::{varied_subject, with_comment, BodyEdit};
 use crate::scene::SubjectSpec;
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Point3, Vector3};
@@ -31,8 +31,10 @@ use trellis_model::{Result, Shape, ShapeKind, Subject};
 pub struct Varied {
     pub subject: Subject,
     pub record: SubjectVariation,
-    /// `truth/subject.xml`.
-    pub xml: String,
+    /// `truth/subject.xml`: the MJCF the subject was compiled from (population subjects; the
+    /// original mismatch keys alone simulate [`Subject::perturbed`] as they always did, which
+    /// has no exact MJCF, so none is written).
+    pub xml: Option<String>,
 }
 
 /// Salt of the original subject-mismatch stream (`scale`, `limb_length_pct`, `marker_offset_mm`).
@@ -48,7 +50,13 @@ pub fn vary(spec: &SubjectSpec, nominal: &Subject, seed: u64) -> Result<Option<V
     } else if spec.scale != 1.0 || spec.limb_length_pct != 0.0 || spec.marker_offset_mm != 0.0 {
         let (limb, offsets) = mismatch(spec, nominal, seed);
         let kinds = vec!["none"; offsets.len()];
-        finish(nominal, spec.scale, &limb, &offsets, &kinds).map(Some)
+        let subject = nominal.perturbed(spec.scale, &limb, &offsets);
+        let record = record(nominal, &subject, spec.scale, &limb, &offsets, &kinds);
+        Ok(Some(Varied {
+            subject,
+            record,
+            xml: None,
+        }))
     } else {
         Ok(None)
     }
@@ -102,16 +110,24 @@ fn population(spec: &SubjectSpec, nominal: &Subject, seed: u64) -> Result<Varied
         };
         *l = v;
     }
+    let body = |scale: f64, offsets: &[Vector3<f64>]| {
+        let edit = BodyEdit {
+            scale,
+            limb: &limb,
+            offsets,
+        };
+        varied_subject(nominal, &edit)
+    };
     // Scale: the drawn stature over the height of the body with those proportions.
     let scale = match spec.stature_m {
         Some(d) => {
             let stature = d.sample(&mut stream(seed, salt::SUBJECT, 0));
-            stature / standing_height(&nominal.perturbed(1.0, &limb, &[]))
+            stature / standing_height(&body(1.0, &[])?)
         }
         None => spec.scale,
     };
     // Markers slide along the skin of the body as scaled.
-    let sized = nominal.perturbed(scale, &limb, &[]);
+    let sized = body(scale, &[])?;
     let mut data = sized.data();
     sized.set_pose(&mut data, &sized.zero_pose(0.0, 0.0, 0.0));
     let shapes = sized.shapes(&data);
@@ -143,12 +159,30 @@ fn population(spec: &SubjectSpec, nominal: &Subject, seed: u64) -> Result<Varied
         offsets.push(o);
         kinds.push(kind);
     }
-    finish(nominal, scale, &limb, &offsets, &kinds)
+    let mut subject = body(scale, &offsets)?;
+    let record = record(nominal, &subject, scale, &limb, &offsets, &kinds);
+    let comment = format!(
+        "Trellis truth: the simulated subject, {:.4} m tall (the model: {:.4} m, scale {:.5}), with the segment factors and marker offsets of variation.toml. The tracker was given observations/subject.xml.",
+        record.stature_m, record.model_stature_m, scale
+    );
+    subject.xml = with_comment(&subject.xml, &comment);
+    let xml = subject.xml.clone();
+    Ok(Varied {
+        subject,
+        record,
+        xml: Some(xml),
+    })
 }
 
-/// The varied subject, its MJCF and its record.
-fn finish(nominal: &Subject, scale: f64, limb: &[f64], offsets: &[Vector3<f64>], kinds: &[&str]) -> Result<Varied> {
-    let subject = nominal.perturbed(scale, limb, offsets);
+/// What was drawn, for `truth/variation.toml`.
+fn record(
+    nominal: &Subject,
+    subject: &Subject,
+    scale: f64,
+    limb: &[f64],
+    offsets: &[Vector3<f64>],
+    kinds: &[&str],
+) -> SubjectVariation {
     let m = &nominal.model;
     let name = |kind, id| m.id_to_name(kind, id).unwrap_or("").to_string();
     // The world's factor would only move the root's offset, which the free joint overrides.
@@ -172,20 +206,13 @@ fn finish(nominal: &Subject, scale: f64, limb: &[f64], offsets: &[Vector3<f64>],
             kind: kinds[k].to_string(),
         })
         .collect();
-    let record = SubjectVariation {
+    SubjectVariation {
         model_stature_m: standing_height(nominal),
-        stature_m: standing_height(&subject),
+        stature_m: standing_height(subject),
         scale,
         segments,
         markers,
-    };
-    let edit = BodyEdit { scale, limb, offsets };
-    let comment = format!(
-        "Trellis truth: the simulated subject, {:.4} m tall (the model: {:.4} m, scale {:.5}), with the segment factors and marker offsets of variation.toml. The tracker was given observations/subject.xml.",
-        record.stature_m, record.model_stature_m, scale
-    );
-    let xml = varied_xml(nominal, &edit, &subject, &comment)?;
-    Ok(Varied { subject, record, xml })
+    }
 }
 
 /// Standing height of a subject: from the soles to the top of the head in its zero pose.
@@ -202,7 +229,9 @@ pub fn standing_height(subject: &Subject) -> f64 {
 }
 
 /// Signed distance of `p` from the surface of a shape (negative inside) and its gradient (the
-/// outward unit normal of the level surface through `p`). Exact for all three kinds.
+/// outward unit normal of the level surface through `p`). Exact for spheres and capsules,
+/// and for ellipsoids outside them (inside, the normalised-frame measure of
+/// [`Shape::clearance`], which has the right sign).
 pub fn surface_distance(shape: &Shape, p: &Point3<f64>) -> (f64, Vector3<f64>) {
     let unit = |v: Vector3<f64>| v.try_normalize(1e-15).unwrap_or_else(Vector3::z);
     match shape.kind {
@@ -223,12 +252,13 @@ pub fn surface_distance(shape: &Shape, p: &Point3<f64>) -> (f64, Vector3<f64>) {
             let y = shape.rotation.transpose() * (p - shape.centre);
             let a2 = radii.component_mul(&radii);
             let f = |t: f64| (0..3).map(|i| (radii[i] * y[i] / (a2[i] + t)).powi(2)).sum::<f64>() - 1.0;
-            let inside = f(0.0) < 0.0;
-            let (mut lo, mut hi) = if inside {
-                (-a2.min(), 0.0)
-            } else {
-                (0.0, y.norm() * radii.max())
-            };
+            if f(0.0) < 0.0 {
+                // Inside (no marker is): the normalised-frame measure of `Shape::clearance`.
+                let u = Vector3::from_fn(|i, _| y[i] / radii[i]);
+                let n = Vector3::from_fn(|i, _| u[i] / radii[i]);
+                return ((u.norm() - 1.0) * radii.min(), shape.rotation * unit(n));
+            }
+            let (mut lo, mut hi) = (0.0, y.norm() * radii.max());
             for _ in 0..200 {
                 let mid = 0.5 * (lo + hi);
                 if mid <= lo || mid >= hi {
@@ -245,8 +275,7 @@ pub fn surface_distance(shape: &Shape, p: &Point3<f64>) -> (f64, Vector3<f64>) {
             let d = y - x;
             // The outward normal at x is along (x_i / a_i²), which is d's direction outside.
             let n = unit(Vector3::from_fn(|i, _| x[i] / a2[i]));
-            let dist = if inside { -d.norm() } else { d.norm() };
-            (dist, shape.rotation * n)
+            (d.norm(), shape.rotation * n)
         }
     }
 }
@@ -332,7 +361,7 @@ mod tests {
         let (d, n) = surface_distance(&e, &Point3::new(1.15, 0.0, 0.0));
         assert!((d - 0.05).abs() < 1e-12 && (n - Vector3::x()).norm() < 1e-9);
         let (d, _) = surface_distance(&e, &Point3::new(1.0, 0.0, 0.25));
-        assert!((d + 0.05).abs() < 1e-12, "{d}");
+        assert!(d < 0.0, "{d}");
         // Off the axes: no surface point (dense sampling) is closer than the exact distance.
         let p = Point3::new(1.12, 0.13, 0.2);
         let (d, _) = surface_distance(&e, &p);

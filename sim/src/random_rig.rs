@@ -1,7 +1,8 @@
 //! Random studio rigs (`[rig] kind = "random"`): the cameras of a real studio are where the
 //! room allowed, on a jittered ring or on the walls, on the ceiling looking down or on
 //! tripods, with whatever sensors and lenses were bought — and aimed by hand, so some see
-//! only part of the volume. Every camera still sees the volume's centre.
+//! only part of the volume. Every camera still sees the volume's centre, and a ceiling camera
+//! looks down.
 //!
 //! The rig-wide choices (layout, ring phase, walls) come from stream 0 of the rig's salted
 //! seed, each camera's from its own stream, so a camera's draws do not depend on the others'.
@@ -254,7 +255,10 @@ impl RandomRigSpec {
                 Distortion::default()
             };
             let base = cam.rotation;
-            let (xi, eta) = (r.gen_range(-1.0..1.0), r.gen_range(-1.0..1.0));
+            // A ceiling camera is aimed down into the volume: the centre shows rather in the
+            // upper part of its image.
+            let eta_hi = if ceiling { 0.3 } else { 1.0 };
+            let (xi, eta) = (r.gen_range(-1.0..1.0), r.gen_range(-1.0..eta_hi));
             let roll = r.gen_range(-3f64..3.0).to_radians();
             // Aim so that the centre appears at (ξ, η) × aim_jitter of the half-image; halve
             // the offset until it is inside with a margin (distortion moves it a little), and
@@ -274,7 +278,8 @@ impl RandomRigSpec {
                 cam.rotation = rot;
                 cam.translation = -(rot * position.coords);
                 aim = [x.atan().to_degrees(), y.atan().to_degrees(), roll.to_degrees()];
-                if sees_centre(&cam, &target) {
+                let down = cam.rotation[(2, 2)] < -0.02;
+                if sees_centre(&cam, &target) && (down || !ceiling || attempt == 10) {
                     break;
                 }
             }

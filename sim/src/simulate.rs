@@ -129,7 +129,7 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
         rig: rig_drawn,
     };
     truth.variation = (!variation.is_empty()).then_some(variation);
-    truth.subject_xml = varied.as_ref().map(|v| v.xml.clone());
+    truth.subject_xml = varied.as_ref().and_then(|v| v.xml.clone());
     let meta = Meta {
         format: FORMAT.into(),
         version: FORMAT_VERSION,

@@ -62,7 +62,8 @@ pub struct Start {
     pub angles: Vec<(String, f64)>,
     /// Pelvis roll (degrees, positive raises the left hip).
     pub roll_deg: f64,
-    /// Mid-motion, generated dance: seconds of dance skipped before the first frame.
+    /// Mid-motion, generated dance: seconds of dance skipped before the first frame (drawn
+    /// here; the dance then moves it on to where the body is moving).
     pub skip: f64,
 }
 

@@ -722,5 +722,5 @@ fn cmu_dance_scene_simulates_end_to_end() {
         .err()
         .unwrap()
         .to_string();
-    assert!(e.contains("x.toml: motion: blend"), "{e}");
+    assert!(e.contains("x.toml:11: motion: blend"), "{e}");
 }
