@@ -51,7 +51,8 @@ pub fn with_comment(text: &str, comment: &str) -> String {
 
 /// Largest difference of body, geom and site placements and geom sizes between two models.
 fn largest_difference(a: &MjModel, b: &MjModel) -> f64 {
-    let pairs: [(&[[f64; 3]], &[[f64; 3]]); 4] = [
+    type Rows<'a> = &'a [[f64; 3]];
+    let pairs: [(Rows, Rows); 4] = [
         (a.body_pos(), b.body_pos()),
         (a.geom_pos(), b.geom_pos()),
         (a.geom_size(), b.geom_size()),

@@ -135,7 +135,7 @@ fn population(spec: &SubjectSpec, nominal: &Subject, seed: u64) -> Result<Varied
     let xmat = data.xmat();
     let mut offsets = Vec::with_capacity(sized.n_markers());
     let mut kinds = Vec::with_capacity(sized.n_markers());
-    for k in 0..sized.n_markers() {
+    for (k, site) in sites.iter().enumerate() {
         let mut r = stream(seed, salt::SUBJECT, 16 + k as u64);
         let misplaced = r.gen::<f64>() < spec.misplaced_share;
         let (u, angle) = (r.gen::<f64>(), r.gen_range(0.0..std::f64::consts::TAU));
@@ -149,9 +149,9 @@ fn population(spec: &SubjectSpec, nominal: &Subject, seed: u64) -> Result<Varied
         };
         let body = sized.marker_bodies[k];
         let own: Vec<Shape> = shapes.iter().filter(|s| s.body == body).copied().collect();
-        let moved = slide(&own, &sites[k], length, angle, &mut r);
+        let moved = slide(&own, site, length, angle, &mut r);
         let rot = Matrix3::from_row_slice(&xmat[body]);
-        let mut o = rot.transpose() * (moved - sites[k]);
+        let mut o = rot.transpose() * (moved - site);
         if spec.marker_offset_mm > 0.0 {
             let sd = spec.marker_offset_mm / 1000.0;
             o += Vector3::from_fn(|_, _| sd * r.sample::<f64, _>(rand_distr::StandardNormal));

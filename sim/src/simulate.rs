@@ -117,7 +117,7 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
     let variation = Variation {
         subject: varied.as_ref().map(|v| v.record.clone()),
         start: (asked != StartPose::APose).then(|| start_record(&start, scene.fps)),
-        sensor: scene.sensor.ranges.any().then(|| SensorVariation {
+        sensor: scene.sensor.ranges.any().then_some(SensorVariation {
             noise_px: sensor.noise_px,
             detect_prob: sensor.detect_prob,
             false_alarms: sensor.false_alarms,
