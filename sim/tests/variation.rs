@@ -712,3 +712,30 @@ fn impossible_ranges_name_the_file_line_and_field() {
     let e = scene_error(&[("motion.start", "\"cartwheel\"")]);
     assert!(e.starts_with("bad.toml:") && e.contains("t-pose"), "{e}");
 }
+
+#[test]
+fn the_image_detector_sees_no_marker_during_an_exit() {
+    let mut scene = paper(&[
+        ("sensor.detector", "\"image\""),
+        ("events.exits", "{ per_minute = 120.0, seconds = 0.3 }"),
+        ("events.dropouts", "{ per_minute = 120.0, seconds = 0.3 }"),
+    ]);
+    scene.duration = 1.2;
+    let seq = simulate(&scene, &|_| {}).unwrap();
+    let v = seq.truth.variation.as_ref().unwrap();
+    assert!(!v.exits.is_empty() && !v.dropouts.is_empty());
+    let mut seen_outside = 0;
+    for f in 0..seq.meta.frames {
+        let out = v.exits.iter().any(|i| i.contains(f));
+        for (c, labels) in seq.truth.labels[f].iter().enumerate() {
+            if v.dropouts.iter().any(|i| i.camera == Some(c) && i.contains(f)) {
+                assert!(labels.is_empty());
+            } else if out {
+                assert!(labels.iter().all(|l| *l == Label::FalseAlarm), "frame {f}");
+            } else {
+                seen_outside += labels.iter().filter(|l| **l != Label::FalseAlarm).count();
+            }
+        }
+    }
+    assert!(seen_outside > 0);
+}

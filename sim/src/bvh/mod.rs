@@ -253,7 +253,9 @@ pub fn play(
     seed: u64,
 ) -> Result<(Vec<Vec<f64>>, Start)> {
     let bvh = Bvh::load(&scene_dir.join(&cfg.file))?;
-    let start = Start::resolve(cfg.start_pose, seed, 0.0, subject);
+    let mut start = Start::resolve(cfg.start_pose, seed, 0.0, subject);
+    // Mid-motion plays the file from `from` without a blend; nothing is skipped.
+    start.skip = 0.0;
     let frames = Retargeter::new(subject, &bvh, cfg)?
         .with_start(start.clone())
         .play(fps, duration)?
