@@ -26,7 +26,8 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Number of cameras of a generated rig [default: the scene's]. For the paper's pair:
-    /// 1 keeps its first camera, 3 or more make a ring of that many at the same distance.
+    /// 1 keeps its first camera, 3 or more make a ring of that many at the same distance; for
+    /// a random rig (`kind = "random"`), the number drawn.
     #[arg(long)]
     pub cameras: Option<usize>,
     /// Frame rate in Hz [default: the scene's `fps`].
