@@ -7,13 +7,20 @@
 //! - **Proportions** (`segment_pct`): each segment (a body's children offsets, its geoms'
 //!   lengths and its sites) is lengthened by a factor uniform in 1 ± pct/100, the same for a
 //!   left and a right segment of the same name (`l_thigh` and `r_thigh`), since people differ
-//!   much more from each other than from side to side. (`limb_length_pct` keeps its
-//!   N(0, pct²) factors, drawn per body.)
+//!   much more from each other than from side to side. (`limb_length_pct` instead gives
+//!   N(0, pct²) factors: alone, one per body as it always did; beside the keys here, one per
+//!   segment name as above.)
 //! - **Marker placement** (`skin_offset_mm`, `misplaced_share`, `misplaced_mm`): each marker
 //!   slides *along the skin* — it keeps its distance from its body's surface — by a distance
 //!   uniform over a disc of radius `skin_offset_mm` (the straight-line distance from where
 //!   the model puts it), in a random direction; a marker drawn as misplaced (probability
-//!   `misplaced_share`) slides `misplaced_mm` instead.
+//!   `misplaced_share`) slides `misplaced_mm` instead. A `marker_offset_mm` beside these adds
+//!   its N(0, mm²) per axis on top (off the skin, as it always was).
+//!
+//! Without any of these keys, `scale`, `limb_length_pct` and `marker_offset_mm` simulate
+//! exactly as before (same draws, [`Subject::perturbed`]); their draws are recorded too, but no
+//! `truth/subject.xml`, since `perturbed` keeps a body's inertial frame (where MuJoCo places a
+//! body's only geom, e.g. a foot) at its nominal place, which no MJCF can say.
 //!
 //! Every value comes from the subject's own salted streams (stature, segments, each marker),
 //! and all of them are recorded ([`SubjectVariation`]) with the varied body's MJCF.

@@ -204,6 +204,11 @@ fn the_paper_scenario_records_no_variation() {
             "{name}"
         );
     }
+    // The realistic studio turns every variation on.
+    let s = Scene::load(&root().join("scenes/studio-realistic.toml")).unwrap();
+    assert!(s.subject.population() && !s.events.is_off() && s.sensor.ranges.any());
+    assert!(matches!(s.rig, trellis_sim::scene::RigSpec::Random(_)));
+    assert!(matches!(&s.motion, trellis_sim::scene::MotionSpec::Dance(d) if d.start == StartPose::Any));
 }
 
 fn arm_elevation_deg(s: &Subject, d: &Data, side: &str) -> f64 {
@@ -638,8 +643,12 @@ fn a_drawn_camera_projects_as_its_record_says() {
         "{hand} vs {:?}",
         r.centre_px
     );
-    // The aim offset: the centre's direction in the camera frame.
-    assert!((x.atan().to_degrees() - r.aim_offset_deg[0]).abs() < 0.5 * r.aim_offset_deg[0].abs().max(1.0) + 3.5);
+    // The aim offset: the centre's direction in the camera frame is (tan yaw, tan pitch, 1)
+    // turned by the roll about the optical axis.
+    let [yaw, pitch, roll] = r.aim_offset_deg.map(f64::to_radians);
+    let (c, s) = (roll.cos(), roll.sin());
+    let (ax, ay) = (yaw.tan(), pitch.tan());
+    assert!((x - (c * ax - s * ay)).abs() < 1e-9 && (y - (s * ax + c * ay)).abs() < 1e-9);
 }
 
 #[test]
