@@ -282,7 +282,22 @@ pub fn score(args: &ScoreArgs) -> Result<()> {
         println!("marker recall          {:.4}", s.marker_recall);
         println!("false-alarm rejection  {:.4}", s.false_alarm_rejection);
         println!("label swaps            {}", s.label_swaps);
-        println!("3D marker RMSE         {:.1} mm", s.marker_rmse_mm);
+        println!(
+            "3D marker RMSE         {:.1} mm (pose error, nominal subject)",
+            s.marker_rmse_mm
+        );
+        println!(
+            "3D marker RMSE, true   {:.1} mm seen, {:.1} mm all markers",
+            s.rmse_seen_mm, s.rmse_all_mm
+        );
+        match s.lock_s {
+            Some(t) => println!("lock-on                {t:.1} s (first 0.5 s window at ≥ 95%)"),
+            None => println!("lock-on                never (no 0.5 s window at ≥ 95%)"),
+        }
+        println!(
+            "longest wrong spell    {:.1} s (windows below 90%, after lock-on)",
+            s.longest_wrong_s
+        );
         println!("joint angle RMSE       {:.2} deg", s.joint_rmse_deg);
         println!("frames                 {}", s.frames);
         println!(
@@ -333,6 +348,10 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
 pub struct BenchArgs {
     #[command(subcommand)]
     pub merge: Option<BenchCommand>,
+    /// Run the cells of this suite file (TOML: named cells of a scene, `set` values merged
+    /// over it, cameras, fps, trackers, seeds) instead of sweeping one scene.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["scene", "cameras", "fps", "seeds", "trackers", "duration"])]
+    pub suite: Option<PathBuf>,
     /// Scene to sweep.
     #[arg(long, default_value = "scenes/paper.toml")]
     pub scene: PathBuf,
@@ -354,16 +373,25 @@ pub struct BenchArgs {
     /// Run only shard k of n (`k/n`, 1-based), for array jobs; merge with `trellis bench merge`.
     #[arg(long)]
     pub shard: Option<String>,
-    /// Output folder: runs.csv, summary.md, summary.json.
+    /// Output folder: runs.csv, summary.md, summary.json and the figures; built beside it and
+    /// renamed into place (an earlier bench output there is replaced).
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
-    /// Compare with this baseline summary.json; exit 1 when a cell's mean detection accuracy
-    /// drops by more than --tolerance.
-    #[arg(long)]
+    /// Compare with this baseline (a JSON array of cells, as written by --write-baseline or a
+    /// copied summary.json); exit 1 when a cell's mean detection accuracy drops by more than
+    /// --tolerance or its worst run falls below the cell's `floor_detection_accuracy`.
+    #[arg(long, value_name = "BASELINE.json")]
     pub check: Option<PathBuf>,
     /// Allowed drop of mean detection accuracy per cell in --check.
     #[arg(long, default_value_t = 0.01)]
     pub tolerance: f64,
+    /// Also write a baseline for --check: every cell, with its floor at its worst run's
+    /// detection accuracy minus --floor-margin.
+    #[arg(long, value_name = "FILE")]
+    pub write_baseline: Option<PathBuf>,
+    /// Margin below each cell's worst run for the floors of --write-baseline.
+    #[arg(long, default_value_t = 0.02)]
+    pub floor_margin: f64,
 }
 
 #[derive(clap::Subcommand)]
@@ -378,69 +406,101 @@ pub enum BenchCommand {
     },
 }
 
+/// Parses `k/n` with 1 ≤ k ≤ n.
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let parsed = s
+        .split_once('/')
+        .and_then(|(k, n)| Some((k.parse::<usize>().ok()?, n.parse::<usize>().ok()?)));
+    match parsed {
+        Some((k, n)) if k >= 1 && k <= n => Ok((k, n)),
+        _ => anyhow::bail!("--shard `{s}`: expected k/n with 1 ≤ k ≤ n"),
+    }
+}
+
 /// `trellis bench`: returns whether the check (if any) passed.
 pub fn bench(args: &BenchArgs) -> Result<bool> {
+    use trellis_bench::check::{baseline_json, check, unchecked};
+    use trellis_bench::suite::Suite;
     use trellis_bench::sweep::{
-        check, parse_seeds, read_runs_csv, run_sweep, summary_markdown, write_outputs, SweepSpec, TrackerKind,
+        merge_runs, parse_seeds, run_jobs, shard, summary_markdown, write_outputs, OutputDir, SweepSpec, TrackerKind,
     };
     if let Some(BenchCommand::Merge { dirs, out }) = &args.merge {
-        let mut runs = Vec::new();
-        for d in dirs {
-            runs.extend(read_runs_csv(&d.join("runs.csv"))?);
-        }
-        let cells = write_outputs(out, &runs)?;
+        let paths: Vec<PathBuf> = dirs.iter().map(|d| d.join("runs.csv")).collect();
+        let runs = merge_runs(&paths)?;
+        let staging = OutputDir::new(out)?;
+        let cells = write_outputs(staging.path(), &runs)?;
+        staging.commit()?;
         print!("{}", summary_markdown(&cells));
         warn_if_no_font();
         println!("merged {} runs into {}", runs.len(), out.display());
         return Ok(true);
     }
-    let seeds =
-        parse_seeds(&args.seeds).with_context(|| format!("--seeds `{}`: expected `a..b` or `a,b,c`", args.seeds))?;
-    let trackers = args
-        .trackers
-        .iter()
-        .map(|t| TrackerKind::parse(t).with_context(|| format!("--trackers: unknown tracker `{t}` (mht, sht)")))
-        .collect::<Result<Vec<_>>>()?;
-    let shard = match &args.shard {
-        None => None,
-        Some(s) => {
-            let parsed = s
-                .split_once('/')
-                .and_then(|(k, n)| Some((k.parse::<usize>().ok()?, n.parse::<usize>().ok()?)));
-            match parsed {
-                Some((k, n)) if k >= 1 && k <= n => Some((k, n)),
-                _ => anyhow::bail!("--shard `{s}`: expected k/n with 1 ≤ k ≤ n"),
+    let shard_of = args.shard.as_deref().map(parse_shard).transpose()?;
+    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
+        anyhow::bail!("--tolerance {}: must be a number ≥ 0", args.tolerance);
+    }
+    if !(args.floor_margin.is_finite() && args.floor_margin >= 0.0) {
+        anyhow::bail!("--floor-margin {}: must be a number ≥ 0", args.floor_margin);
+    }
+    if let Some(base) = &args.check {
+        // Read the baseline before the work, so a bad path fails in a second, not at the end.
+        check(&[], base, args.tolerance)?;
+    }
+    let jobs = match &args.suite {
+        Some(path) => Suite::load(path)?.jobs(),
+        None => {
+            let seeds = parse_seeds(&args.seeds)
+                .with_context(|| format!("--seeds `{}`: expected `a..b` or `a,b,c`", args.seeds))?;
+            let trackers = args
+                .trackers
+                .iter()
+                .map(|t| {
+                    TrackerKind::parse(t)
+                        .with_context(|| format!("--trackers: unknown tracker `{t}` ({})", TrackerKind::names()))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            SweepSpec {
+                scene: args.scene.clone(),
+                cameras: args.cameras.clone(),
+                fps: args.fps.clone(),
+                seeds,
+                trackers,
+                duration: args.duration,
+                shard: shard_of,
             }
+            .jobs()?
         }
     };
-    let spec = SweepSpec {
-        scene: args.scene.clone(),
-        cameras: args.cameras.clone(),
-        fps: args.fps.clone(),
-        seeds,
-        trackers,
-        duration: args.duration,
-        shard,
-    };
-    let total = spec.cells().len();
-    let mine = shard.map_or(total, |(k, n)| (0..total).filter(|i| i % n == k - 1).count());
-    let pb = ProgressBar::new(mine as u64);
+    let jobs = shard(jobs, shard_of);
+    let pb = ProgressBar::new(jobs.len() as u64);
     pb.set_style(
         ProgressStyle::with_template("bench [{bar:40}] {pos}/{len} runs (eta {eta})")
             .expect("valid template")
             .progress_chars("=> "),
     );
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let work = tempfile_dir(&args.out)?;
-    let runs = run_sweep(&spec, &work, &|| pb.inc(1));
+    let staging = OutputDir::new(&args.out)?;
+    let work = staging.path().join(".work");
+    let runs = run_jobs(&jobs, &work, &|| pb.inc(1));
     let _ = std::fs::remove_dir_all(&work);
     let runs = runs?;
     pb.finish_and_clear();
-    let cells = write_outputs(&args.out, &runs)?;
+    let cells = write_outputs(staging.path(), &runs)?;
+    staging.commit()?;
     print!("{}", summary_markdown(&cells));
     warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());
+    if let Some(path) = &args.write_baseline {
+        trellis_model::error::write_atomic(path, baseline_json(&cells, args.floor_margin).as_bytes())?;
+        println!(
+            "wrote the baseline {} (floors: worst − {})",
+            path.display(),
+            args.floor_margin
+        );
+    }
     if let Some(base) = &args.check {
+        for c in unchecked(&cells, base)? {
+            eprintln!("note: {c}: not in the baseline, not checked");
+        }
         let failures = check(&cells, base, args.tolerance)?;
         for f in &failures {
             eprintln!("regression: {f}");
@@ -448,7 +508,12 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         if !failures.is_empty() {
             return Ok(false);
         }
-        println!("check against {} passed (tolerance {})", base.display(), args.tolerance);
+        println!(
+            "check against {} passed ({} cells, tolerance {}, floors where given)",
+            base.display(),
+            cells.len(),
+            args.tolerance
+        );
     }
     Ok(true)
 }
@@ -458,11 +523,4 @@ pub fn warn_if_no_font() {
     if let Err(why) = trellis_bench::plot::font() {
         eprintln!("warning: {why}");
     }
-}
-
-/// A scratch folder inside `out` for the sweep's sequences.
-fn tempfile_dir(out: &Path) -> Result<PathBuf> {
-    let dir = out.join(format!(".work-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    Ok(dir)
 }

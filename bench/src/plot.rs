@@ -12,7 +12,8 @@
 //!
 //! Every file is encoded in memory and written with `write_atomic`, so a failed run never
 //! leaves a half-written figure.
-use crate::sweep::{CellSummary, TrackerKind};
+use crate::summary::p10;
+use crate::sweep::{CellSummary, Run, TrackerKind};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -405,7 +406,7 @@ impl Figure for AccuracyVsCameras<'_> {
             .draw()?;
         let mut entries = Vec::new();
         for (fi, &f) in fps.iter().enumerate() {
-            for t in [TrackerKind::Mht, TrackerKind::Sht] {
+            for t in TrackerKind::ALL {
                 let pts: Vec<(f64, f64)> = cams
                     .iter()
                     .enumerate()
@@ -523,19 +524,235 @@ impl Figure for Heatmap<'_> {
     }
 }
 
+/// What a [`Distribution`] figure shows per run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Metric {
+    /// Detection accuracy; each cell's mean and p10 are marked.
+    Detection,
+    /// Time to lock on (s); a run that never locks on is drawn as a cross at its sequence's
+    /// length (the penalty the summary counts); each cell's mean is marked.
+    Lock,
+}
+
+impl Metric {
+    fn value(self, r: &Run) -> f64 {
+        match self {
+            Metric::Detection => r.score.detection_accuracy,
+            Metric::Lock => r.score.lock_s.unwrap_or(r.score.frames as f64 / r.fps),
+        }
+    }
+}
+
+/// Every run of every cell as a dot (the trackers side by side in each cameras × frame rate
+/// column, spread sideways by seed), one panel per suite cell, with each cell's mean (black
+/// bar) and, for detection accuracy, its p10 (red bar): the distribution, not only the mean.
+pub struct Distribution<'a> {
+    pub runs: &'a [Run],
+    pub metric: Metric,
+}
+
+/// Width of one cameras × frame rate column, and of the left margin, in pixels.
+const COLUMN_PX: u32 = 92;
+const MARGIN_PX: u32 = 120;
+const PANEL_PX: u32 = 380;
+
+/// Writes `stem.svg` and `stem.png` of [`Distribution`].
+pub fn distribution(stem: &Path, runs: &[Run], metric: Metric) -> Result<Vec<PathBuf>> {
+    write_figure(stem, &Distribution { runs, metric })
+}
+
+impl Distribution<'_> {
+    /// Suite cells in order of first appearance, each with its sorted cameras × frame rates.
+    fn panels(&self) -> Vec<(&str, Vec<(usize, f64)>)> {
+        let mut out: Vec<(&str, Vec<(usize, f64)>)> = Vec::new();
+        for r in self.runs {
+            let i = match out.iter().position(|(g, _)| *g == r.cell) {
+                Some(i) => i,
+                None => {
+                    out.push((&r.cell, Vec::new()));
+                    out.len() - 1
+                }
+            };
+            if !out[i].1.contains(&(r.cameras, r.fps)) {
+                out[i].1.push((r.cameras, r.fps));
+            }
+        }
+        for (_, cols) in &mut out {
+            cols.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        }
+        out
+    }
+}
+
+impl Figure for Distribution<'_> {
+    fn size(&self) -> (u32, u32) {
+        let panels = self.panels();
+        let widest = panels.iter().map(|(_, c)| c.len()).max().unwrap_or(1) as u32;
+        (
+            (MARGIN_PX + 40 + COLUMN_PX * widest).max(760),
+            PANEL_PX * panels.len().max(1) as u32,
+        )
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE)?;
+        let panels = self.panels();
+        let areas = root.split_evenly((panels.len().max(1), 1));
+        let trackers: Vec<TrackerKind> = TrackerKind::ALL
+            .into_iter()
+            .filter(|t| self.runs.iter().any(|r| r.tracker == *t))
+            .collect();
+        let what = match self.metric {
+            Metric::Detection => "detection accuracy",
+            Metric::Lock => "time to lock on (s)",
+        };
+        for ((group, cols), area) in panels.iter().zip(&areas) {
+            let runs: Vec<&Run> = self.runs.iter().filter(|r| r.cell == *group).collect();
+            let values: Vec<f64> = runs
+                .iter()
+                .map(|r| self.metric.value(r))
+                .filter(|v| v.is_finite())
+                .collect();
+            let (y0, y1) = match self.metric {
+                Metric::Detection => {
+                    let lo = values.iter().copied().fold(0.9f64, f64::min);
+                    (((lo - 0.005) * 20.0).floor() / 20.0, 1.002)
+                }
+                Metric::Lock => (0.0, values.iter().copied().fold(1.0f64, f64::max) * 1.05),
+            };
+            let caption = match (group.is_empty(), self.metric) {
+                (true, Metric::Detection) => "Detection accuracy of every run".to_string(),
+                (true, Metric::Lock) => "Time to lock on of every run".to_string(),
+                (false, _) => format!("{group}: {what}"),
+            };
+            let n = cols.len().max(1);
+            let right = area.dim_in_pixel().0 as i32 - (MARGIN_PX as i32 + 20 + COLUMN_PX as i32 * n as i32);
+            let mut chart = ChartBuilder::on(area)
+                .caption(caption, ("sans-serif", 20))
+                .margin(12)
+                .margin_right(right.max(12))
+                .x_label_area_size(46)
+                .y_label_area_size(MARGIN_PX - 40)
+                .build_cartesian_2d(0f64..n as f64, y0..y1)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(0)
+                .y_desc(what)
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 15))
+                .light_line_style(WHITE.mix(0.0))
+                .draw()?;
+            let base = area.get_base_pixel();
+            let label = ("sans-serif", 13).into_font().color(&BLACK);
+            for (i, &(cameras, fps)) in cols.iter().enumerate() {
+                let (x, y) = chart.backend_coord(&(i as f64 + 0.5, y0));
+                let (x, y) = (x - base.0, y - base.1);
+                let top = label.clone().pos(Pos::new(HPos::Center, VPos::Top));
+                let noun = if cameras == 1 { "camera" } else { "cameras" };
+                area.draw(&Text::new(format!("{cameras} {noun}"), (x, y + 6), top.clone()))?;
+                area.draw(&Text::new(format!("{fps} fps"), (x, y + 22), top))?;
+                if i > 0 {
+                    chart.draw_series(std::iter::once(PathElement::new(
+                        vec![(i as f64, y0), (i as f64, y1)],
+                        BLACK.mix(0.15).stroke_width(1),
+                    )))?;
+                }
+                let slot = 0.8 / trackers.len() as f64;
+                for (ti, &t) in trackers.iter().enumerate() {
+                    let x0 = i as f64 + 0.1 + slot * ti as f64;
+                    let mid = x0 + slot / 2.0;
+                    let colour = SERIES[TrackerKind::ALL.iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
+                    let here: Vec<&&Run> = runs
+                        .iter()
+                        .filter(|r| r.tracker == t && r.cameras == cameras && r.fps == fps)
+                        .collect();
+                    if here.is_empty() {
+                        continue;
+                    }
+                    for r in &here {
+                        // A fixed spread by seed (golden-ratio steps), the same in every run.
+                        let jitter = ((r.seed as f64 * 0.618_033_988_75).fract() - 0.5) * slot * 0.6;
+                        let v = self.metric.value(r).clamp(y0, y1);
+                        if self.metric == Metric::Lock && r.score.lock_s.is_none() {
+                            chart.draw_series(std::iter::once(Cross::new(
+                                (mid + jitter, v),
+                                4,
+                                colour.stroke_width(2),
+                            )))?;
+                        } else {
+                            chart.draw_series(std::iter::once(Circle::new(
+                                (mid + jitter, v),
+                                3,
+                                colour.mix(0.7).filled(),
+                            )))?;
+                        }
+                    }
+                    let vals: Vec<f64> = here.iter().map(|r| self.metric.value(r)).collect();
+                    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                    let bar = |y: f64| vec![(x0 + slot * 0.1, y), (x0 + slot * 0.9, y)];
+                    chart.draw_series(std::iter::once(PathElement::new(bar(mean), BLACK.stroke_width(2))))?;
+                    if self.metric == Metric::Detection {
+                        let p = p10(&vals);
+                        chart.draw_series(std::iter::once(PathElement::new(bar(p), RED.stroke_width(2))))?;
+                    }
+                }
+            }
+            let mut entries: Vec<(Swatch, String)> = trackers
+                .iter()
+                .map(|&t| {
+                    let colour = SERIES[TrackerKind::ALL.iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
+                    (Swatch::Circle(colour.filled()), t.name().to_uppercase())
+                })
+                .collect();
+            entries.push((Swatch::Line(BLACK.stroke_width(2)), "mean".into()));
+            if self.metric == Metric::Detection {
+                entries.push((Swatch::Line(RED.stroke_width(2)), "p10".into()));
+            } else {
+                entries.push((Swatch::Cross(BLACK.stroke_width(2)), "never locked".into()));
+            }
+            let (xr, yr) = chart.plotting_area().get_pixel_range();
+            let anchor = (xr.end - base.0 - 8, yr.start - base.1 + 8);
+            let anchor = if self.metric == Metric::Lock {
+                anchor
+            } else {
+                (anchor.0, yr.end - base.1 - 8)
+            };
+            let corner = if self.metric == Metric::Lock {
+                Corner::TopRight
+            } else {
+                Corner::BottomRight
+            };
+            legend(area, anchor, corner, &entries, 13, entries.len())?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn cell(cameras: usize, fps: f64, tracker: TrackerKind, acc: f64) -> CellSummary {
         CellSummary {
+            cell: String::new(),
             cameras,
             fps,
             tracker,
             runs: 1,
             mean_detection_accuracy: acc,
             worst_detection_accuracy: acc,
+            p10_detection_accuracy: acc,
             mean_frame_accuracy: acc,
+            lock_s: 0.0,
+            worst_lock_s: 0.0,
+            never_locked: 0,
+            longest_wrong_s: 0.0,
+            mean_longest_wrong_s: 0.0,
+            mean_rmse_seen_mm: 1.0,
+            mean_rmse_all_mm: 1.0,
             mean_ms_per_frame: 1.0,
         }
     }

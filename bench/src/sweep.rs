@@ -1,13 +1,17 @@
-//! Sweeps: every cell of cameras × frame rate × seed × tracker is simulated, tracked and
-//! scored, in parallel and deterministically (each run depends only on its cell). Results are
-//! one CSV row per run, a Markdown table and a JSON summary (mean and worst per cell), and a
-//! sweep can be cut into shards (`k/n`) that run as an array job and are merged afterwards.
+//! Sweeps: every run (a scene with a camera count, frame rate and seed, tracked by one
+//! tracker) is simulated, tracked and scored, in parallel and deterministically (each run
+//! depends only on its job). A plain sweep is cameras × frame rates × seeds × trackers over
+//! one scene; a suite ([`crate::suite`]) is a list of such cells over varied scenes; both
+//! become the same [`Job`] list. Results are one CSV row per run, and the tables and figures
+//! of [`write_outputs`]; a sweep can be cut into shards (`k/n`) that run as an array job and
+//! are merged afterwards, and an output folder is built beside its target and renamed into
+//! place ([`OutputDir`]).
 use crate::score::{score, Score};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use trellis_model::error::{write_atomic, Error, Result};
 use trellis_model::result::write_results;
 use trellis_model::ObservedSequence;
@@ -16,7 +20,11 @@ use trellis_sim::{simulate, Overrides, Scene};
 use trellis_tracker::run::track_sequence;
 use trellis_tracker::TrackerConfig;
 
-/// The trackers a sweep compares.
+pub use crate::check::check;
+pub use crate::summary::{summarise, summary_markdown, CellSummary};
+
+/// The trackers a sweep compares: every kind is listed here once, so a new one plugs into
+/// parsing, runs.csv, the tables and the figures.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrackerKind {
@@ -27,12 +35,11 @@ pub enum TrackerKind {
 }
 
 impl TrackerKind {
+    /// Every kind, in the order tables and figures show them.
+    pub const ALL: [TrackerKind; 2] = [TrackerKind::Mht, TrackerKind::Sht];
+
     pub fn parse(s: &str) -> Option<TrackerKind> {
-        match s.trim() {
-            "mht" => Some(TrackerKind::Mht),
-            "sht" => Some(TrackerKind::Sht),
-            _ => None,
-        }
+        TrackerKind::ALL.into_iter().find(|t| t.name() == s.trim())
     }
 
     pub fn name(self) -> &'static str {
@@ -40,6 +47,11 @@ impl TrackerKind {
             TrackerKind::Mht => "mht",
             TrackerKind::Sht => "sht",
         }
+    }
+
+    /// The known names, for error messages: `mht, sht`.
+    pub fn names() -> String {
+        TrackerKind::ALL.map(TrackerKind::name).join(", ")
     }
 
     fn config(self) -> TrackerConfig {
@@ -68,9 +80,26 @@ pub struct SweepSpec {
     pub shard: Option<(usize, usize)>,
 }
 
+/// One run to do: a validated scene, the overrides that make this run of it, and a tracker.
+#[derive(Clone, Debug)]
+pub struct Job {
+    /// Position in the whole sweep (before sharding), which orders merged shards.
+    pub index: usize,
+    /// The suite cell (empty for a plain sweep).
+    pub cell: String,
+    pub scene: Arc<Scene>,
+    pub overrides: Overrides,
+    pub tracker: TrackerKind,
+}
+
 /// One run of a sweep.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Run {
+    /// The job's index in the whole sweep.
+    pub index: usize,
+    /// The suite cell (empty for a plain sweep).
+    pub cell: String,
+    /// Cameras and frame rate of the simulated sequence.
     pub cameras: usize,
     pub fps: f64,
     pub seed: u64,
@@ -102,20 +131,51 @@ impl SweepSpec {
         }
         out
     }
+
+    /// The sweep's jobs (all of them; [`shard`] picks a shard's). The scene is loaded and
+    /// every override checked here, so bad input fails before anything runs.
+    pub fn jobs(&self) -> Result<Vec<Job>> {
+        let scene = Arc::new(Scene::load(&self.scene)?);
+        self.cells()
+            .into_iter()
+            .enumerate()
+            .map(|(index, (cameras, fps, seed, tracker))| {
+                let overrides = Overrides {
+                    seed: Some(seed),
+                    cameras: Some(cameras),
+                    fps: Some(fps),
+                    duration: self.duration,
+                    ..Overrides::default()
+                };
+                scene.as_ref().clone().apply(&overrides)?;
+                Ok(Job {
+                    index,
+                    cell: String::new(),
+                    scene: Arc::clone(&scene),
+                    overrides,
+                    tracker,
+                })
+            })
+            .collect()
+    }
 }
 
-/// Simulates one sequence into `dir`.
-fn simulate_into(spec: &SweepSpec, cameras: usize, fps: f64, seed: u64, dir: &Path) -> Result<()> {
-    let mut scene = Scene::load(&spec.scene)?;
-    scene.apply(&Overrides {
-        seed: Some(seed),
-        cameras: Some(cameras),
-        fps: Some(fps),
-        duration: spec.duration,
-        ..Overrides::default()
-    })?;
+/// The jobs of shard `k` of `n` (1-based): those whose index ≡ k − 1 (mod n).
+pub fn shard(jobs: Vec<Job>, shard: Option<(usize, usize)>) -> Vec<Job> {
+    match shard {
+        None => jobs,
+        Some((k, n)) => jobs.into_iter().filter(|j| j.index % n == k - 1).collect(),
+    }
+}
+
+/// Simulates a job's sequence into `dir`; returns its camera count and frame rate.
+fn simulate_into(job: &Job, dir: &Path) -> Result<(usize, f64)> {
+    let mut scene = job.scene.as_ref().clone();
+    scene.apply(&job.overrides)?;
     let seq = simulate(&scene, &|_| {})?;
-    Staging::new(dir)?.commit(&seq)
+    let shape = (seq.meta.cameras.len(), seq.meta.fps);
+    Staging::new(dir)?.commit(&seq)?;
+    Ok(shape)
 }
 
 /// Tracks the sequence in `seq` into `res` with `kind`.
@@ -126,47 +186,55 @@ fn track_into(seq: &Path, res: &Path, kind: TrackerKind) -> Result<()> {
     write_results(res, &run.best, None, &run.subject, fps, &run.summary)
 }
 
-/// Runs the sweep (or its shard) in parallel; `work` is a scratch folder; `progress()` is
-/// called after each run. Runs come back in cell order.
-pub fn run_sweep(spec: &SweepSpec, work: &Path, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
-    let cells: Vec<(usize, (usize, f64, u64, TrackerKind))> = spec
-        .cells()
-        .into_iter()
-        .enumerate()
-        .filter(|(i, _)| spec.shard.is_none_or(|(k, n)| i % n == k - 1))
-        .collect();
-    cells
-        .par_iter()
-        .map(|&(i, (cameras, fps, seed, tracker))| {
-            let seq = work.join(format!("seq-c{cameras}-f{fps}-s{seed}-{i}"));
-            let res = work.join(format!("res-{i}"));
-            simulate_into(spec, cameras, fps, seed, &seq)?;
-            track_into(&seq, &res, tracker)?;
+/// Runs `jobs` in parallel; `work` is a scratch folder; `progress()` is called after each
+/// run. Runs come back in job order.
+pub fn run_jobs(jobs: &[Job], work: &Path, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
+    jobs.par_iter()
+        .map(|job| {
+            let seq = work.join(format!("seq-{}", job.index));
+            let res = work.join(format!("res-{}", job.index));
+            let (cameras, fps) = simulate_into(job, &seq)?;
+            track_into(&seq, &res, job.tracker)?;
             let score = score(&res, &seq)?;
             let _ = std::fs::remove_dir_all(&seq);
             let _ = std::fs::remove_dir_all(&res);
             progress();
             Ok(Run {
+                index: job.index,
+                cell: job.cell.clone(),
                 cameras,
                 fps,
-                seed,
-                tracker,
+                seed: job.overrides.seed.unwrap_or(job.scene.seed),
+                tracker: job.tracker,
                 score,
             })
         })
         .collect()
 }
 
-const CSV_HEADER: &str = "cameras,fps,seed,tracker,detection_accuracy,frame_accuracy,marker_recall,false_alarm_rejection,label_swaps,marker_rmse_mm,joint_rmse_deg,frames,ms_per_frame,realtime_factor";
+/// Runs the sweep (or its shard) in parallel; `work` is a scratch folder; `progress()` is
+/// called after each run. Runs come back in cell order.
+pub fn run_sweep(spec: &SweepSpec, work: &Path, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
+    let jobs = shard(spec.jobs()?, spec.shard);
+    run_jobs(&jobs, work, progress)
+}
 
-/// One row per run.
+/// The header of `runs.csv`; the timing columns come last, so `cut -d, -f1-18` gives the
+/// part that is the same on every machine.
+const CSV_HEADER: &str = "run,cell,cameras,fps,seed,tracker,detection_accuracy,frame_accuracy,marker_recall,false_alarm_rejection,label_swaps,marker_rmse_mm,joint_rmse_deg,frames,lock_s,longest_wrong_s,rmse_seen_mm,rmse_all_mm,ms_per_frame,realtime_factor";
+/// The header before suites (still read, for merging older shards).
+const CSV_HEADER_V1: &str = "cameras,fps,seed,tracker,detection_accuracy,frame_accuracy,marker_recall,false_alarm_rejection,label_swaps,marker_rmse_mm,joint_rmse_deg,frames,ms_per_frame,realtime_factor";
+
+/// One row per run; a run that never locked on has an empty `lock_s`.
 pub fn runs_csv(runs: &[Run]) -> String {
     let mut s = format!("{CSV_HEADER}\n");
     for r in runs {
         let c = &r.score;
         let _ = writeln!(
             s,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{},{:.3},{:.3},{},{:.4},{:.3}",
+            "{},{},{},{},{},{},{:.6},{:.6},{:.6},{:.6},{},{:.3},{:.3},{},{},{:.1},{:.3},{:.3},{:.4},{:.3}",
+            r.index,
+            r.cell,
             r.cameras,
             r.fps,
             r.seed,
@@ -179,6 +247,10 @@ pub fn runs_csv(runs: &[Run]) -> String {
             c.marker_rmse_mm,
             c.joint_rmse_deg,
             c.frames,
+            c.lock_s.map_or(String::new(), |v| format!("{v:.1}")),
+            c.longest_wrong_s,
+            c.rmse_seen_mm,
+            c.rmse_all_mm,
             c.ms_per_frame,
             c.realtime_factor
         );
@@ -186,107 +258,105 @@ pub fn runs_csv(runs: &[Run]) -> String {
     s
 }
 
-/// Reads a `runs.csv` written by [`runs_csv`] (for merging shards).
+/// Reads a `runs.csv` written by [`runs_csv`], or by the bench before suites (its runs get
+/// an empty cell name, their row order as index, and no lock-on, wrong spell or new RMSEs).
 pub fn read_runs_csv(path: &Path) -> Result<Vec<Run>> {
+    Ok(read_csv(path)?.0)
+}
+
+/// [`read_runs_csv`], and whether the file is of the layout before suites.
+fn read_csv(path: &Path) -> Result<(Vec<Run>, bool)> {
     let text = trellis_model::error::read_to_string(path)?;
     let mut lines = text.lines().enumerate();
-    if lines.next().map(|(_, h)| h.trim()) != Some(CSV_HEADER) {
-        return Err(Error::parse(path, 1, "not a Trellis runs.csv (unexpected header)"));
-    }
+    let v1 = match lines.next().map(|(_, h)| h.trim()) {
+        Some(CSV_HEADER) => false,
+        Some(CSV_HEADER_V1) => true,
+        _ => return Err(Error::parse(path, 1, "not a Trellis runs.csv (unexpected header)")),
+    };
     let mut out = Vec::new();
     for (i, line) in lines {
         if line.trim().is_empty() {
             continue;
         }
-        let bad = || Error::parse(path, i + 1, "malformed row");
-        let v: Vec<&str> = line.split(',').collect();
-        if v.len() != 14 {
-            return Err(bad());
+        let bad = |col: &str| Error::parse(path, i + 1, format!("malformed row ({col})"));
+        let mut v: Vec<&str> = line.split(',').collect();
+        if v1 {
+            if v.len() != 14 {
+                return Err(bad("expected 14 fields"));
+            }
+            // Into the current layout: index and cell in front, the new metrics as unknown.
+            v.splice(12..12, ["", "NaN", "NaN", "NaN"]);
+            v.splice(0..0, ["", ""]);
+        } else if v.len() != 20 {
+            return Err(bad("expected 20 fields"));
         }
-        let f = |k: usize| v[k].parse::<f64>().map_err(|_| bad());
-        let u = |k: usize| v[k].parse::<usize>().map_err(|_| bad());
+        let names: Vec<&str> = CSV_HEADER.split(',').collect();
+        let f = |k: usize| v[k].parse::<f64>().map_err(|_| bad(names[k]));
+        let u = |k: usize| v[k].parse::<usize>().map_err(|_| bad(names[k]));
         out.push(Run {
-            cameras: u(0)?,
-            fps: f(1)?,
-            seed: v[2].parse().map_err(|_| bad())?,
-            tracker: TrackerKind::parse(v[3]).ok_or_else(bad)?,
+            index: if v1 { out.len() } else { u(0)? },
+            cell: v[1].to_string(),
+            cameras: u(2)?,
+            fps: f(3)?,
+            seed: v[4].parse().map_err(|_| bad("seed"))?,
+            tracker: TrackerKind::parse(v[5]).ok_or_else(|| bad("tracker"))?,
             score: Score {
-                detection_accuracy: f(4)?,
-                frame_accuracy: f(5)?,
-                marker_recall: f(6)?,
-                false_alarm_rejection: f(7)?,
-                label_swaps: u(8)?,
-                marker_rmse_mm: f(9)?,
-                joint_rmse_deg: f(10)?,
-                frames: u(11)?,
-                ms_per_frame: f(12)?,
-                realtime_factor: f(13)?,
+                detection_accuracy: f(6)?,
+                frame_accuracy: f(7)?,
+                marker_recall: f(8)?,
+                false_alarm_rejection: f(9)?,
+                label_swaps: u(10)?,
+                marker_rmse_mm: f(11)?,
+                joint_rmse_deg: f(12)?,
+                frames: u(13)?,
+                lock_s: if v[14].is_empty() { None } else { Some(f(14)?) },
+                longest_wrong_s: f(15)?,
+                rmse_seen_mm: f(16)?,
+                rmse_all_mm: f(17)?,
+                ms_per_frame: f(18)?,
+                realtime_factor: f(19)?,
             },
         });
     }
-    Ok(out)
+    Ok((out, v1))
 }
 
-/// Mean and worst detection accuracy (and mean frame accuracy) of one cell over its seeds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CellSummary {
-    pub cameras: usize,
-    pub fps: f64,
-    pub tracker: TrackerKind,
-    pub runs: usize,
-    pub mean_detection_accuracy: f64,
-    pub worst_detection_accuracy: f64,
-    pub mean_frame_accuracy: f64,
-    pub mean_ms_per_frame: f64,
-}
-
-pub fn summarise(runs: &[Run]) -> Vec<CellSummary> {
-    let mut cells: BTreeMap<(usize, u64, TrackerKind), Vec<&Run>> = BTreeMap::new();
-    for r in runs {
-        cells
-            .entry((r.cameras, r.fps.to_bits(), r.tracker))
-            .or_default()
-            .push(r);
+/// Joins the runs of several `runs.csv` (shards) in sweep order (in the order given when a
+/// file predates the `run` column); a run found twice (the same shard given twice) is an
+/// error.
+pub fn merge_runs(paths: &[PathBuf]) -> Result<Vec<Run>> {
+    let (mut runs, mut any_v1) = (Vec::new(), false);
+    for p in paths {
+        let (rs, v1) = read_csv(p)?;
+        any_v1 |= v1;
+        runs.extend(rs.into_iter().map(|r| (p, r)));
     }
-    cells
-        .into_iter()
-        .map(|((cameras, fps, tracker), rs)| {
-            let n = rs.len() as f64;
-            let mean = |f: &dyn Fn(&Run) -> f64| rs.iter().map(|r| f(r)).sum::<f64>() / n;
-            CellSummary {
-                cameras,
-                fps: f64::from_bits(fps),
-                tracker,
-                runs: rs.len(),
-                mean_detection_accuracy: mean(&|r| r.score.detection_accuracy),
-                worst_detection_accuracy: rs
-                    .iter()
-                    .map(|r| r.score.detection_accuracy)
-                    .fold(f64::INFINITY, f64::min),
-                mean_frame_accuracy: mean(&|r| r.score.frame_accuracy),
-                mean_ms_per_frame: mean(&|r| r.score.ms_per_frame),
-            }
-        })
-        .collect()
-}
-
-pub fn summary_markdown(cells: &[CellSummary]) -> String {
-    let mut s = String::from("| cameras | fps | tracker | runs | detection accuracy (mean) | (worst) | frame accuracy (mean) | ms/frame |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n");
-    for c in cells {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.2} |",
-            c.cameras,
-            c.fps,
-            c.tracker.name().to_uppercase(),
-            c.runs,
-            c.mean_detection_accuracy,
-            c.worst_detection_accuracy,
-            c.mean_frame_accuracy,
-            c.mean_ms_per_frame
-        );
+    let mut seen = std::collections::HashSet::new();
+    for (p, r) in &runs {
+        if !seen.insert((r.cell.clone(), r.cameras, r.fps.to_bits(), r.seed, r.tracker)) {
+            return Err(Error::invalid(
+                p,
+                "run",
+                format!(
+                    "{}{} cameras, {} fps, seed {}, {} is in more than one runs.csv",
+                    if r.cell.is_empty() {
+                        String::new()
+                    } else {
+                        format!("cell \"{}\", ", r.cell)
+                    },
+                    r.cameras,
+                    r.fps,
+                    r.seed,
+                    r.tracker.name()
+                ),
+            ));
+        }
     }
-    s
+    let mut runs: Vec<Run> = runs.into_iter().map(|(_, r)| r).collect();
+    if !any_v1 {
+        runs.sort_by_key(|r| r.index);
+    }
+    Ok(runs)
 }
 
 /// Writes `runs.csv`, `summary.md` and `summary.json` into `out` (atomically, file by file).
@@ -300,58 +370,117 @@ pub fn write_tables(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
     Ok(cells)
 }
 
-/// [`write_tables`], then the two figures, `accuracy_vs_cameras` and `heatmap`, as SVG and
-/// (when the font is there, see [`crate::plot::font`]) PNG.
+/// [`write_tables`], then the figures as SVG and (when the font is there, see
+/// [`crate::plot::font`]) PNG: `detection_distribution` and `lock_distribution` (every run
+/// of every cell) always, and `accuracy_vs_cameras` and `heatmap` (means) when the runs form
+/// one group (a plain sweep, or a suite of one cell), since they would mix groups otherwise.
 pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
     let cells = write_tables(out, runs)?;
-    crate::plot::accuracy_vs_cameras(&out.join("accuracy_vs_cameras"), &cells)?;
-    crate::plot::heatmap(&out.join("heatmap"), &cells)?;
+    crate::plot::distribution(
+        &out.join("detection_distribution"),
+        runs,
+        crate::plot::Metric::Detection,
+    )?;
+    crate::plot::distribution(&out.join("lock_distribution"), runs, crate::plot::Metric::Lock)?;
+    if runs.windows(2).all(|w| w[0].cell == w[1].cell) {
+        crate::plot::accuracy_vs_cameras(&out.join("accuracy_vs_cameras"), &cells)?;
+        crate::plot::heatmap(&out.join("heatmap"), &cells)?;
+    }
     Ok(cells)
 }
 
-/// Compares a sweep's cells with a baseline `summary.json`: every baseline cell must be
-/// present and its mean detection accuracy may drop by at most `tolerance`. Returns the
-/// failures, one line each (empty when the check passes).
-pub fn check(cells: &[CellSummary], baseline: &Path, tolerance: f64) -> Result<Vec<String>> {
-    let text = trellis_model::error::read_to_string(baseline)?;
-    let base: Vec<CellSummary> =
-        serde_json::from_str(&text).map_err(|e| Error::parse(baseline, e.line(), e.to_string()))?;
-    let mut failures = Vec::new();
-    for b in &base {
-        let key = |c: &CellSummary| (c.cameras, c.fps.to_bits(), c.tracker);
-        match cells.iter().find(|c| key(c) == key(b)) {
-            None => failures.push(format!(
-                "cell {} cameras, {} fps, {}: missing from the sweep",
-                b.cameras,
-                b.fps,
-                b.tracker.name()
-            )),
-            Some(c) if c.mean_detection_accuracy < b.mean_detection_accuracy - tolerance => failures.push(format!(
-                "cell {} cameras, {} fps, {}: detection accuracy {:.4} < baseline {:.4} − {tolerance}",
-                b.cameras,
-                b.fps,
-                b.tracker.name(),
-                c.mean_detection_accuracy,
-                b.mean_detection_accuracy
-            )),
-            Some(_) => {}
+/// An output folder under construction, beside its target (`.NAME.partial-PID`): renamed
+/// into place by [`OutputDir::commit`], removed if dropped before, so a failed sweep leaves
+/// no output folder and an earlier one intact.
+pub struct OutputDir {
+    tmp: PathBuf,
+    target: PathBuf,
+    done: bool,
+}
+
+impl OutputDir {
+    /// Checks that `target` may be replaced (missing, empty, or an earlier bench output with
+    /// a `runs.csv`) and creates the folder under construction.
+    pub fn new(target: &Path) -> Result<OutputDir> {
+        if target.exists() {
+            let empty = std::fs::read_dir(target)
+                .map(|mut d| d.next().is_none())
+                .unwrap_or(false);
+            if !empty && !target.join("runs.csv").is_file() {
+                return Err(Error::invalid(
+                    target,
+                    "--out",
+                    "exists and is not a bench output folder (no runs.csv); choose another",
+                ));
+            }
+        }
+        let name = target
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "bench".into());
+        let parent = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+        let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        Ok(OutputDir {
+            tmp,
+            target: target.to_path_buf(),
+            done: false,
+        })
+    }
+
+    /// The folder under construction.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Moves the folder into place (replacing an earlier output).
+    pub fn commit(mut self) -> Result<()> {
+        let io = |e| Error::io(&self.target, e);
+        if self.target.exists() {
+            let old = self.tmp.with_extension("old");
+            let _ = std::fs::remove_dir_all(&old);
+            std::fs::rename(&self.target, &old).map_err(io)?;
+            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
+            let _ = std::fs::remove_dir_all(&old);
+        } else {
+            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
+        }
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for OutputDir {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_dir_all(&self.tmp);
         }
     }
-    Ok(failures)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn run(cameras: usize, seed: u64, acc: f64) -> Run {
+    fn run(index: usize, cameras: usize, seed: u64, acc: f64) -> Run {
         Run {
+            index,
+            cell: "c".into(),
             cameras,
             fps: 25.0,
             seed,
             tracker: TrackerKind::Mht,
             score: Score {
                 detection_accuracy: acc,
+                lock_s: (seed == 1).then_some(0.5),
+                longest_wrong_s: 1.5,
+                rmse_seen_mm: 2.0,
+                rmse_all_mm: f64::NAN,
                 ..Score::default()
             },
         }
@@ -366,31 +495,84 @@ mod tests {
     }
 
     #[test]
-    fn csv_round_trip_and_summary() {
-        let runs = vec![run(2, 1, 0.9), run(2, 2, 0.8), run(4, 1, 1.0)];
-        let dir = std::env::temp_dir().join(format!("trellis-sweep-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+    fn csv_round_trip_summary_and_merge() {
+        let runs = vec![run(0, 2, 1, 0.9), run(1, 2, 2, 0.8), run(2, 4, 1, 1.0)];
+        let dir = tempdir("csv");
         let p = dir.join("runs.csv");
         std::fs::write(&p, runs_csv(&runs)).unwrap();
         let back = read_runs_csv(&p).unwrap();
         assert_eq!(back.len(), 3);
+        assert_eq!(back[0].cell, "c");
+        assert_eq!(back[0].score.lock_s, Some(0.5));
+        assert_eq!(back[1].score.lock_s, None);
+        assert!(back[1].score.rmse_all_mm.is_nan());
         assert!((back[1].score.detection_accuracy - 0.8).abs() < 1e-9);
         let cells = summarise(&back);
         assert_eq!(cells.len(), 2);
         assert!((cells[0].mean_detection_accuracy - 0.85).abs() < 1e-9);
         assert!((cells[0].worst_detection_accuracy - 0.8).abs() < 1e-9);
-        // A baseline 0.9 for the 2-camera cell: 0.85 fails with tolerance 0.01, passes with 0.1.
-        let base = dir.join("base.json");
-        let mut b = cells.clone();
-        b[0].mean_detection_accuracy = 0.9;
-        std::fs::write(&base, serde_json::to_string(&b).unwrap()).unwrap();
-        assert_eq!(check(&cells, &base, 0.01).unwrap().len(), 1);
-        assert!(check(&cells, &base, 0.1).unwrap().is_empty());
+        // Shards merge back in sweep order, whatever order they are given in; twice is an error.
+        let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
+        std::fs::write(&a, runs_csv(&[runs[0].clone(), runs[2].clone()])).unwrap();
+        std::fs::write(&b, runs_csv(&[runs[1].clone()])).unwrap();
+        let merged = merge_runs(&[b.clone(), a.clone()]).unwrap();
+        assert_eq!(merged.iter().map(|r| r.index).collect::<Vec<_>>(), [0, 1, 2]);
+        assert!(merge_runs(&[a.clone(), a])
+            .unwrap_err()
+            .to_string()
+            .contains("more than one"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
-    fn shards_partition_the_cells() {
+    fn runs_csv_before_suites_still_reads() {
+        let dir = tempdir("v1");
+        let p = dir.join("runs.csv");
+        let text = format!(
+            "{CSV_HEADER_V1}\n1,12.5,1,mht,0.882187,0.480000,0.875523,0.942857,33,300.079,31.679,100,11.2893,7.086\n"
+        );
+        std::fs::write(&p, text).unwrap();
+        let r = &read_runs_csv(&p).unwrap()[0];
+        assert_eq!((r.cell.as_str(), r.cameras, r.fps, r.seed), ("", 1, 12.5, 1));
+        assert_eq!(r.score.label_swaps, 33);
+        assert_eq!(r.score.frames, 100);
+        assert_eq!(r.score.ms_per_frame, 11.2893);
+        assert_eq!(r.score.lock_s, None);
+        assert!(r.score.longest_wrong_s.is_nan());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    fn tempdir(what: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("trellis-sweep-{what}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn output_folder_appears_only_on_commit() {
+        let dir = tempdir("out");
+        let target = dir.join("o");
+        {
+            let o = OutputDir::new(&target).unwrap();
+            std::fs::write(o.path().join("runs.csv"), "x").unwrap();
+        }
+        assert!(!target.exists(), "dropped without commit");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "nothing left beside it");
+        let o = OutputDir::new(&target).unwrap();
+        std::fs::write(o.path().join("runs.csv"), "1").unwrap();
+        o.commit().unwrap();
+        let o = OutputDir::new(&target).unwrap();
+        std::fs::write(o.path().join("runs.csv"), "2").unwrap();
+        o.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(target.join("runs.csv")).unwrap(), "2");
+        // Not a bench folder: refused.
+        std::fs::write(dir.join("f"), "").unwrap();
+        assert!(OutputDir::new(&dir).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn shards_partition_the_jobs() {
         let spec = SweepSpec {
             scene: PathBuf::new(),
             cameras: vec![1, 2, 3],
