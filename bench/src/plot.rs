@@ -628,11 +628,15 @@ impl Figure for Distribution<'_> {
                 (false, _) => format!("{group}: {what}"),
             };
             let n = cols.len().max(1);
-            let right = area.dim_in_pixel().0 as i32 - (MARGIN_PX as i32 + 20 + COLUMN_PX as i32 * n as i32);
+            // The caption on the left and the legend on the right of a header row.
+            area.draw(&Text::new(
+                caption,
+                (14, 10),
+                ("sans-serif", 19).into_font().color(&BLACK),
+            ))?;
             let mut chart = ChartBuilder::on(area)
-                .caption(caption, ("sans-serif", 20))
                 .margin(12)
-                .margin_right(right.max(12))
+                .margin_top(52)
                 .x_label_area_size(46)
                 .y_label_area_size(MARGIN_PX - 40)
                 .build_cartesian_2d(0f64..n as f64, y0..y1)?;
@@ -672,6 +676,15 @@ impl Figure for Distribution<'_> {
                     if here.is_empty() {
                         continue;
                     }
+                    // The cell's bars first, its runs' dots over them.
+                    let vals: Vec<f64> = here.iter().map(|r| self.metric.value(r)).collect();
+                    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                    let bar = |y: f64| vec![(x0 + slot * 0.1, y), (x0 + slot * 0.9, y)];
+                    chart.draw_series(std::iter::once(PathElement::new(bar(mean), BLACK.stroke_width(2))))?;
+                    if self.metric == Metric::Detection {
+                        let p = p10(&vals);
+                        chart.draw_series(std::iter::once(PathElement::new(bar(p), RED.stroke_width(2))))?;
+                    }
                     for r in &here {
                         // A fixed spread by seed (golden-ratio steps), the same in every run.
                         let jitter = ((r.seed as f64 * 0.618_033_988_75).fract() - 0.5) * slot * 0.6;
@@ -685,18 +698,10 @@ impl Figure for Distribution<'_> {
                         } else {
                             chart.draw_series(std::iter::once(Circle::new(
                                 (mid + jitter, v),
-                                3,
-                                colour.mix(0.7).filled(),
+                                4,
+                                colour.mix(0.75).filled(),
                             )))?;
                         }
-                    }
-                    let vals: Vec<f64> = here.iter().map(|r| self.metric.value(r)).collect();
-                    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
-                    let bar = |y: f64| vec![(x0 + slot * 0.1, y), (x0 + slot * 0.9, y)];
-                    chart.draw_series(std::iter::once(PathElement::new(bar(mean), BLACK.stroke_width(2))))?;
-                    if self.metric == Metric::Detection {
-                        let p = p10(&vals);
-                        chart.draw_series(std::iter::once(PathElement::new(bar(p), RED.stroke_width(2))))?;
                     }
                 }
             }
@@ -713,19 +718,8 @@ impl Figure for Distribution<'_> {
             } else {
                 entries.push((Swatch::Cross(BLACK.stroke_width(2)), "never locked".into()));
             }
-            let (xr, yr) = chart.plotting_area().get_pixel_range();
-            let anchor = (xr.end - base.0 - 8, yr.start - base.1 + 8);
-            let anchor = if self.metric == Metric::Lock {
-                anchor
-            } else {
-                (anchor.0, yr.end - base.1 - 8)
-            };
-            let corner = if self.metric == Metric::Lock {
-                Corner::TopRight
-            } else {
-                Corner::BottomRight
-            };
-            legend(area, anchor, corner, &entries, 13, entries.len())?;
+            let (w, _) = area.dim_in_pixel();
+            legend(area, (w as i32 - 12, 6), Corner::TopRight, &entries, 13, entries.len())?;
         }
         Ok(())
     }

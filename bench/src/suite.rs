@@ -75,7 +75,7 @@ struct RawCell {
     fps: Option<Spanned<Vec<Spanned<f64>>>>,
     trackers: Option<Spanned<Vec<Spanned<String>>>>,
     seeds: Option<Spanned<Seeds>>,
-    set: Option<Spanned<SpanTable>>,
+    set: Option<SpanTable>,
 }
 
 /// `seeds`: a range string or a list.
@@ -110,7 +110,7 @@ impl<'de> Deserialize<'de> for Seeds {
 /// A TOML table that remembers where each key's value is, so that errors about `[cell.set]`
 /// can name its line.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct SpanTable(pub Vec<(String, Range<usize>, SpanValue)>);
+pub struct SpanTable(pub Vec<(String, Option<Range<usize>>, SpanValue)>);
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum SpanValue {
@@ -120,8 +120,55 @@ pub enum SpanValue {
 
 /// The key toml's deserializer uses to hand over a date-time as a map.
 const DATETIME_KEY: &str = "$__toml_private_datetime";
+/// toml's span protocol (that of `toml::Spanned`): a struct of this name with these fields
+/// is given the value's span, when the value has one. Tables made implicitly by a deeper
+/// header (`[cell.set.sensor]` without `[cell.set]`) have none, which `toml::Spanned`
+/// cannot take; [`Located`] can.
+const SPANNED: &str = "$__serde_spanned_private_Spanned";
+const SPAN_FIELDS: [&str; 3] = [
+    "$__serde_spanned_private_start",
+    "$__serde_spanned_private_end",
+    "$__serde_spanned_private_value",
+];
 
-fn visit_table<'de, A: MapAccess<'de>>(mut m: A, first: Option<String>) -> std::result::Result<SpanTable, A::Error> {
+/// A value with its span if it has one.
+struct Located(Option<Range<usize>>, SpanValue);
+
+impl<'de> Deserialize<'de> for Located {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Located;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a TOML value")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> std::result::Result<Located, A::Error> {
+                let first = m.next_key::<String>()?;
+                if first.as_deref() != Some(SPAN_FIELDS[0]) {
+                    // No span: the table itself.
+                    return table_or_datetime(m, first).map(|v| Located(None, v));
+                }
+                let start: usize = m.next_value()?;
+                let _ = m.next_key::<String>()?;
+                let end: usize = m.next_value()?;
+                let _ = m.next_key::<String>()?;
+                let v: SpanValue = m.next_value()?;
+                Ok(Located(Some(start..end), v))
+            }
+        }
+        d.deserialize_struct(SPANNED, &SPAN_FIELDS, V)
+    }
+}
+
+fn table_or_datetime<'de, A: MapAccess<'de>>(
+    mut m: A,
+    first: Option<String>,
+) -> std::result::Result<SpanValue, A::Error> {
+    if first.as_deref() == Some(DATETIME_KEY) {
+        let text: String = m.next_value()?;
+        let dt = text.parse().map_err(de::Error::custom)?;
+        return Ok(SpanValue::Value(Value::Datetime(dt)));
+    }
     let mut out = Vec::new();
     let mut key = first;
     loop {
@@ -132,10 +179,10 @@ fn visit_table<'de, A: MapAccess<'de>>(mut m: A, first: Option<String>) -> std::
                 None => break,
             },
         };
-        let v: Spanned<SpanValue> = m.next_value()?;
-        out.push((k, v.span(), v.into_inner()));
+        let Located(span, v) = m.next_value()?;
+        out.push((k, span, v));
     }
-    Ok(SpanTable(out))
+    Ok(SpanValue::Table(SpanTable(out)))
 }
 
 impl<'de> Deserialize<'de> for SpanTable {
@@ -181,12 +228,7 @@ impl<'de> Deserialize<'de> for SpanValue {
             }
             fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> std::result::Result<SpanValue, A::Error> {
                 let first = m.next_key::<String>()?;
-                if first.as_deref() == Some(DATETIME_KEY) {
-                    let text: String = m.next_value()?;
-                    let dt = text.parse().map_err(de::Error::custom)?;
-                    return Ok(SpanValue::Value(Value::Datetime(dt)));
-                }
-                Ok(SpanValue::Table(visit_table(m, first)?))
+                table_or_datetime(m, first)
             }
         }
         d.deserialize_any(V)
@@ -208,7 +250,8 @@ impl SpanTable {
             .collect()
     }
 
-    /// Every key path (`subject.stature_m`) with the byte offset of its value, tables first.
+    /// Every key path (`subject.stature_m`) with the byte offset of its value, tables first;
+    /// an implicit table takes the offset of its first entry.
     fn paths(&self, prefix: &str, out: &mut Vec<(String, usize)>) {
         for (k, span, v) in &self.0 {
             let p = if prefix.is_empty() {
@@ -216,9 +259,13 @@ impl SpanTable {
             } else {
                 format!("{prefix}.{k}")
             };
-            out.push((p.clone(), span.start));
+            let at = out.len();
             if let SpanValue::Table(t) = v {
                 t.paths(&p, out);
+            }
+            let start = span.as_ref().map(|s| s.start).or_else(|| out.get(at).map(|x| x.1));
+            if let Some(start) = start {
+                out.insert(at, (p, start));
             }
         }
     }
@@ -474,7 +521,7 @@ impl Suite {
             let scene_line = at(c.scene.span());
             let mut set_paths = Vec::new();
             if let Some(s) = &c.set {
-                s.get_ref().paths("", &mut set_paths);
+                s.paths("", &mut set_paths);
             }
             let ctx = CellCtx {
                 suite: path,
@@ -491,7 +538,7 @@ impl Suite {
                 table.insert("duration".into(), Value::Float(d));
             }
             if let Some(s) = &c.set {
-                deep_merge(&mut table, &s.get_ref().to_table());
+                deep_merge(&mut table, &s.to_table());
             }
             let (rendered, paths) = render(&table);
             let tables: Vec<bool> = rendered.lines().map(|l| l.starts_with('[')).collect();
@@ -722,7 +769,7 @@ mod tests {
 
     #[test]
     fn span_tables_hold_every_key_and_line() {
-        let text = "[set]\nrig = { kind = \"pair\", radius = 4.5 }\n[set.subject]\nscale = 1.1\nwhen = 1979-05-27\n";
+        let text = "[set]\nrig = { kind = \"pair\", radius = 4.5 }\n[set.subject]\nscale = 1.1\nwhen = 1979-05-27\n[set.a.b]\nc = 1\n";
         #[derive(Deserialize)]
         struct W {
             set: SpanTable,
@@ -735,6 +782,10 @@ mod tests {
         assert_eq!(line("rig"), Some(2));
         assert_eq!(line("rig.radius"), Some(2));
         assert_eq!(line("subject.scale"), Some(4));
+        // `a` is implicit (no header of its own): it takes the line of its first entry.
+        assert_eq!(line("a.b"), Some(6));
+        assert_eq!(line("a"), Some(6));
+        assert_eq!(line("a.b.c"), Some(7));
         let t = w.set.to_table();
         assert_eq!(t["subject"]["scale"].as_float(), Some(1.1));
         assert!(t["subject"]["when"].as_datetime().is_some());
