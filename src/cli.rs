@@ -377,6 +377,13 @@ pub struct BenchArgs {
     /// renamed into place (an earlier bench output there is replaced).
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub check: CheckArgs,
+}
+
+/// The regression check and the baseline, for a run and for a merge.
+#[derive(Args)]
+pub struct CheckArgs {
     /// Compare with this baseline (a JSON array of cells, as written by --write-baseline or a
     /// copied summary.json); exit 1 when a cell's mean detection accuracy drops by more than
     /// --tolerance or its worst run falls below the cell's `floor_detection_accuracy`.
@@ -394,15 +401,66 @@ pub struct BenchArgs {
     pub floor_margin: f64,
 }
 
+impl CheckArgs {
+    /// Checks the numbers, and that the baseline reads, before any work.
+    fn validate(&self) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            anyhow::bail!("--tolerance {}: must be a number ≥ 0", self.tolerance);
+        }
+        if !(self.floor_margin.is_finite() && self.floor_margin >= 0.0) {
+            anyhow::bail!("--floor-margin {}: must be a number ≥ 0", self.floor_margin);
+        }
+        if let Some(base) = &self.check {
+            trellis_bench::check::check(&[], base, self.tolerance)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the baseline if asked, then checks: returns whether the check (if any) passed.
+    fn finish(&self, cells: &[trellis_bench::summary::CellSummary]) -> Result<bool> {
+        use trellis_bench::check::{baseline_json, check, unchecked};
+        if let Some(path) = &self.write_baseline {
+            trellis_model::error::write_atomic(path, baseline_json(cells, self.floor_margin).as_bytes())?;
+            println!(
+                "wrote the baseline {} (floors: worst − {})",
+                path.display(),
+                self.floor_margin
+            );
+        }
+        let Some(base) = &self.check else {
+            return Ok(true);
+        };
+        for c in unchecked(cells, base)? {
+            eprintln!("note: {c}: not in the baseline, not checked");
+        }
+        let failures = check(cells, base, self.tolerance)?;
+        for f in &failures {
+            eprintln!("regression: {f}");
+        }
+        if failures.is_empty() {
+            println!(
+                "check against {} passed ({} cells, tolerance {}, floors where given)",
+                base.display(),
+                cells.len(),
+                self.tolerance
+            );
+        }
+        Ok(failures.is_empty())
+    }
+}
+
 #[derive(clap::Subcommand)]
 pub enum BenchCommand {
     /// Join shards' runs.csv into one set of outputs.
     Merge {
         /// Shard output folders (each with a runs.csv).
+        #[arg(required = true)]
         dirs: Vec<PathBuf>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        #[command(flatten)]
+        check: CheckArgs,
     },
 }
 
@@ -419,12 +477,12 @@ fn parse_shard(s: &str) -> Result<(usize, usize)> {
 
 /// `trellis bench`: returns whether the check (if any) passed.
 pub fn bench(args: &BenchArgs) -> Result<bool> {
-    use trellis_bench::check::{baseline_json, check, unchecked};
     use trellis_bench::suite::Suite;
     use trellis_bench::sweep::{
         merge_runs, parse_seeds, run_jobs, shard, summary_markdown, write_outputs, OutputDir, SweepSpec, TrackerKind,
     };
-    if let Some(BenchCommand::Merge { dirs, out }) = &args.merge {
+    if let Some(BenchCommand::Merge { dirs, out, check }) = &args.merge {
+        check.validate()?;
         let paths: Vec<PathBuf> = dirs.iter().map(|d| d.join("runs.csv")).collect();
         let runs = merge_runs(&paths)?;
         let staging = OutputDir::new(out)?;
@@ -433,19 +491,10 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         print!("{}", summary_markdown(&cells));
         warn_if_no_font();
         println!("merged {} runs into {}", runs.len(), out.display());
-        return Ok(true);
+        return check.finish(&cells);
     }
     let shard_of = args.shard.as_deref().map(parse_shard).transpose()?;
-    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
-        anyhow::bail!("--tolerance {}: must be a number ≥ 0", args.tolerance);
-    }
-    if !(args.floor_margin.is_finite() && args.floor_margin >= 0.0) {
-        anyhow::bail!("--floor-margin {}: must be a number ≥ 0", args.floor_margin);
-    }
-    if let Some(base) = &args.check {
-        // Read the baseline before the work, so a bad path fails in a second, not at the end.
-        check(&[], base, args.tolerance)?;
-    }
+    args.check.validate()?;
     let jobs = match &args.suite {
         Some(path) => Suite::load(path)?.jobs(),
         None => {
@@ -489,33 +538,7 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     print!("{}", summary_markdown(&cells));
     warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());
-    if let Some(path) = &args.write_baseline {
-        trellis_model::error::write_atomic(path, baseline_json(&cells, args.floor_margin).as_bytes())?;
-        println!(
-            "wrote the baseline {} (floors: worst − {})",
-            path.display(),
-            args.floor_margin
-        );
-    }
-    if let Some(base) = &args.check {
-        for c in unchecked(&cells, base)? {
-            eprintln!("note: {c}: not in the baseline, not checked");
-        }
-        let failures = check(&cells, base, args.tolerance)?;
-        for f in &failures {
-            eprintln!("regression: {f}");
-        }
-        if !failures.is_empty() {
-            return Ok(false);
-        }
-        println!(
-            "check against {} passed ({} cells, tolerance {}, floors where given)",
-            base.display(),
-            cells.len(),
-            args.tolerance
-        );
-    }
-    Ok(true)
+    args.check.finish(&cells)
 }
 
 /// Says once, on stderr, when figures can only be written as SVG (no font for PNG).

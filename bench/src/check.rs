@@ -58,8 +58,9 @@ pub fn check(cells: &[CellSummary], baseline: &Path, tolerance: f64) -> Result<V
             continue;
         };
         let mean = b.cell.mean_detection_accuracy;
-        // A NaN in the run fails (`!(x >= y)`); a NaN in the baseline checks nothing.
-        if !(c.mean_detection_accuracy >= mean - tolerance) && mean.is_finite() {
+        // A NaN in the run fails; a NaN in the baseline checks nothing.
+        let below = |v: f64, min: f64| v.is_nan() || v < min;
+        if mean.is_finite() && below(c.mean_detection_accuracy, mean - tolerance) {
             failures.push(format!(
                 "{}: mean detection accuracy {:.4} < baseline {mean:.4} − {tolerance}",
                 describe(c),
@@ -67,7 +68,7 @@ pub fn check(cells: &[CellSummary], baseline: &Path, tolerance: f64) -> Result<V
             ));
         }
         if let Some(floor) = b.floor_detection_accuracy {
-            if !(c.worst_detection_accuracy >= floor) {
+            if below(c.worst_detection_accuracy, floor) {
                 failures.push(format!(
                     "{}: worst detection accuracy {:.4} < floor {floor:.4}",
                     describe(c),
@@ -148,6 +149,18 @@ mod tests {
         std::fs::write(&base, summary).unwrap();
         assert!(check(&[cell("a", 0.99, 0.5)], &base, 0.01).unwrap().is_empty());
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_committed_ci_baseline_reads_and_has_floors() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/ci-baseline.json");
+        let base: Vec<BaselineCell> = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        assert!(!base.is_empty());
+        for b in &base {
+            assert!(!b.cell.cell.is_empty(), "a suite cell has a name");
+            let floor = b.floor_detection_accuracy.expect("every cell has a floor");
+            assert!(floor <= b.cell.worst_detection_accuracy && floor >= 0.0);
+        }
     }
 
     #[test]

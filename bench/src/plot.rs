@@ -795,4 +795,64 @@ mod tests {
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    #[test]
+    fn distribution_draws_every_run_per_suite_cell() {
+        use crate::score::Score;
+        let mut runs = Vec::new();
+        for (g, cell) in ["pair", "ring"].into_iter().enumerate() {
+            for cameras in [2, 3] {
+                for seed in 1..=3u64 {
+                    for t in TrackerKind::ALL {
+                        runs.push(Run {
+                            index: runs.len(),
+                            cell: cell.into(),
+                            cameras,
+                            fps: 25.0,
+                            seed,
+                            tracker: t,
+                            score: Score {
+                                detection_accuracy: 0.9 + 0.01 * seed as f64 + 0.02 * g as f64,
+                                frames: 100,
+                                lock_s: (seed != 3).then_some(0.5),
+                                ..Score::default()
+                            },
+                        });
+                    }
+                }
+            }
+        }
+        let dir = std::env::temp_dir().join(format!("trellis-dist-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let files = distribution(&dir.join("d"), &runs, Metric::Detection).unwrap();
+        distribution(&dir.join("l"), &runs, Metric::Lock).unwrap();
+        let d = std::fs::read_to_string(dir.join("d.svg")).unwrap();
+        let l = std::fs::read_to_string(dir.join("l.svg")).unwrap();
+        assert!(d.contains("pair: detection accuracy") && d.contains("ring: detection accuracy"));
+        assert!(d.contains("2 cameras") && d.contains("25 fps") && d.contains("p10"));
+        // One dot per run, plus one legend dot per tracker in each of the two panels.
+        let dots = d.matches("<circle").count();
+        assert_eq!(dots, runs.len() + 2 * TrackerKind::ALL.len(), "{dots}");
+        // Never-locked runs (seed 3) are crosses, not dots.
+        let never = runs.iter().filter(|r| r.score.lock_s.is_none()).count();
+        assert_eq!(
+            l.matches("<circle").count(),
+            runs.len() - never + 2 * TrackerKind::ALL.len()
+        );
+        assert!(l.contains("never locked"));
+        if font().is_ok() {
+            let png = std::fs::read(&files[1]).unwrap();
+            assert_eq!(
+                png_size(&png),
+                Some(
+                    Distribution {
+                        runs: &runs,
+                        metric: Metric::Detection
+                    }
+                    .size()
+                )
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

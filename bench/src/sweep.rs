@@ -266,7 +266,11 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<Run>> {
 
 /// [`read_runs_csv`], and whether the file is of the layout before suites.
 fn read_csv(path: &Path) -> Result<(Vec<Run>, bool)> {
-    let text = trellis_model::error::read_to_string(path)?;
+    parse_runs_csv(path, &trellis_model::error::read_to_string(path)?)
+}
+
+/// [`read_csv`] from text (`path` names it in errors).
+fn parse_runs_csv(path: &Path, text: &str) -> Result<(Vec<Run>, bool)> {
     let mut lines = text.lines().enumerate();
     let v1 = match lines.next().map(|(_, h)| h.trim()) {
         Some(CSV_HEADER) => false,
@@ -359,9 +363,17 @@ pub fn merge_runs(paths: &[PathBuf]) -> Result<Vec<Run>> {
     Ok(runs)
 }
 
+/// The runs as `runs.csv` holds them (scores rounded as written), so that a sweep's summary
+/// and the summary of its merged shards are the same to the last digit.
+pub fn as_written(runs: &[Run]) -> Vec<Run> {
+    // Only a cell name with a comma (which a suite refuses) would not read back.
+    parse_runs_csv(Path::new("runs.csv"), &runs_csv(runs)).map_or_else(|_| runs.to_vec(), |(back, _)| back)
+}
+
 /// Writes `runs.csv`, `summary.md` and `summary.json` into `out` (atomically, file by file).
 pub fn write_tables(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let runs = &as_written(runs);
     let cells = summarise(runs);
     write_atomic(&out.join("runs.csv"), runs_csv(runs).as_bytes())?;
     write_atomic(&out.join("summary.md"), summary_markdown(&cells).as_bytes())?;
@@ -376,6 +388,7 @@ pub fn write_tables(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
 /// one group (a plain sweep, or a suite of one cell), since they would mix groups otherwise.
 pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
     let cells = write_tables(out, runs)?;
+    let runs = &as_written(runs);
     crate::plot::distribution(
         &out.join("detection_distribution"),
         runs,

@@ -35,7 +35,7 @@ fn window_of(f: usize, fps: f64) -> usize {
 pub fn windows(right: &[usize], total: &[usize], fps: f64) -> Vec<Window> {
     assert_eq!(right.len(), total.len(), "one count per frame");
     let frames = right.len();
-    if frames == 0 || !(fps > 0.0) {
+    if frames == 0 || fps.is_nan() || fps <= 0.0 {
         return Vec::new();
     }
     let n = window_of(frames - 1, fps) + 1;
