@@ -677,6 +677,11 @@ impl Figure for Distribution<'_> {
                         continue;
                     }
                     // The cell's bars first, its runs' dots over them.
+                    // Runs from an older runs.csv have no lock-on time: nothing to draw.
+                    let here: Vec<&&Run> = here.into_iter().filter(|r| self.metric.value(r).is_finite()).collect();
+                    if here.is_empty() {
+                        continue;
+                    }
                     let vals: Vec<f64> = here.iter().map(|r| self.metric.value(r)).collect();
                     let mean = vals.iter().sum::<f64>() / vals.len() as f64;
                     let bar = |y: f64| vec![(x0 + slot * 0.1, y), (x0 + slot * 0.9, y)];

@@ -74,6 +74,18 @@ pub fn p10(v: &[f64]) -> f64 {
     s[v.len().div_ceil(10) - 1]
 }
 
+/// The largest value; NaN if any is NaN (not measured, e.g. runs from an older runs.csv).
+fn max_of(v: impl Iterator<Item = f64>) -> f64 {
+    let mut m = f64::NEG_INFINITY;
+    for x in v {
+        if x.is_nan() {
+            return f64::NAN;
+        }
+        m = m.max(x);
+    }
+    m
+}
+
 /// Mean of the finite values (NaN if there are none).
 fn finite_mean(v: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = v
@@ -135,12 +147,9 @@ fn summarise_cell(cell: &str, rs: &[&Run]) -> CellSummary {
         p10_detection_accuracy: p10(&acc),
         mean_frame_accuracy: mean(&|r| r.score.frame_accuracy),
         lock_s: mean(&lock),
-        worst_lock_s: rs.iter().map(|r| lock(r)).fold(f64::NEG_INFINITY, f64::max),
+        worst_lock_s: max_of(rs.iter().map(|r| lock(r))),
         never_locked: rs.iter().filter(|r| r.score.lock_s.is_none()).count(),
-        longest_wrong_s: rs
-            .iter()
-            .map(|r| r.score.longest_wrong_s)
-            .fold(f64::NEG_INFINITY, f64::max),
+        longest_wrong_s: max_of(rs.iter().map(|r| r.score.longest_wrong_s)),
         mean_longest_wrong_s: mean(&|r| r.score.longest_wrong_s),
         mean_rmse_seen_mm: finite_mean(rs.iter().map(|r| r.score.rmse_seen_mm)),
         mean_rmse_all_mm: finite_mean(rs.iter().map(|r| r.score.rmse_all_mm)),

@@ -259,7 +259,8 @@ pub fn runs_csv(runs: &[Run]) -> String {
 }
 
 /// Reads a `runs.csv` written by [`runs_csv`], or by the bench before suites (its runs get
-/// an empty cell name, their row order as index, and no lock-on, wrong spell or new RMSEs).
+/// an empty cell name, their row order as index, and NaN for lock-on, wrong spell and the
+/// new RMSEs, which it did not measure).
 pub fn read_runs_csv(path: &Path) -> Result<Vec<Run>> {
     Ok(read_csv(path)?.0)
 }
@@ -288,8 +289,9 @@ fn parse_runs_csv(path: &Path, text: &str) -> Result<(Vec<Run>, bool)> {
             if v.len() != 14 {
                 return Err(bad("expected 14 fields"));
             }
-            // Into the current layout: index and cell in front, the new metrics as unknown.
-            v.splice(12..12, ["", "NaN", "NaN", "NaN"]);
+            // Into the current layout: index and cell in front, the new metrics unknown (NaN;
+            // an empty lock_s would mean "never locked on").
+            v.splice(12..12, ["NaN", "NaN", "NaN", "NaN"]);
             v.splice(0..0, ["", ""]);
         } else if v.len() != 20 {
             return Err(bad("expected 20 fields"));
@@ -550,8 +552,11 @@ mod tests {
         assert_eq!(r.score.label_swaps, 33);
         assert_eq!(r.score.frames, 100);
         assert_eq!(r.score.ms_per_frame, 11.2893);
-        assert_eq!(r.score.lock_s, None);
+        assert!(r.score.lock_s.is_some_and(f64::is_nan), "unknown, not never");
         assert!(r.score.longest_wrong_s.is_nan());
+        let c = &summarise(&[r.clone()])[0];
+        assert_eq!(c.never_locked, 0);
+        assert!(c.lock_s.is_nan() && c.worst_lock_s.is_nan() && c.longest_wrong_s.is_nan());
         let _ = std::fs::remove_dir_all(&dir);
     }
 
