@@ -420,7 +420,7 @@ impl Suite {
 
     /// Parses and checks a suite; `path` names it in errors and anchors its scene paths.
     pub fn parse(path: &Path, text: &str) -> Result<Suite> {
-        let raw: RawSuite = parse_toml(path, text)?;
+        let raw: RawSuite = parse_toml(path, text).map_err(|e| name_the_key(e, text))?;
         let at = |span: Range<usize>| line_of(text, span.start);
         let err = |span: Range<usize>, msg: String| Error::parse(path, at(span), msg);
         if raw.cell.is_empty() {
@@ -612,6 +612,27 @@ impl Suite {
             }
         }
         out
+    }
+}
+
+/// Prefixes a suite parse error with the key on its line when the message does not name it
+/// (serde's "invalid type: integer `2`, expected a sequence" says what, not where).
+fn name_the_key(e: Error, text: &str) -> Error {
+    match e {
+        Error::Parse { path, line, msg } => {
+            let key = text
+                .lines()
+                .nth(line.wrapping_sub(1))
+                .and_then(|l| l.split_once('='))
+                .map(|(k, _)| k.trim().trim_matches('"').to_string())
+                .filter(|k| !k.is_empty() && !k.starts_with('[') && !msg.contains(&format!("`{k}`")));
+            let msg = match key {
+                Some(k) => format!("{k}: {msg}"),
+                None => msg,
+            };
+            Error::Parse { path, line, msg }
+        }
+        other => other,
     }
 }
 
