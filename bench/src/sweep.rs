@@ -554,7 +554,7 @@ mod tests {
         assert_eq!(r.score.ms_per_frame, 11.2893);
         assert!(r.score.lock_s.is_some_and(f64::is_nan), "unknown, not never");
         assert!(r.score.longest_wrong_s.is_nan());
-        let c = &summarise(&[r.clone()])[0];
+        let c = &summarise(std::slice::from_ref(r))[0];
         assert_eq!(c.never_locked, 0);
         assert!(c.lock_s.is_nan() && c.worst_lock_s.is_nan() && c.longest_wrong_s.is_nan());
         let _ = std::fs::remove_dir_all(&dir);
