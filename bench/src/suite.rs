@@ -430,18 +430,14 @@ impl Suite {
                 "cell: the suite has no [[cell]] tables; it needs at least one",
             ));
         }
-        let seeds = raw.seeds.as_ref().map(|s| seeds(s, &err, "seeds")).transpose()?;
+        let seeds = raw.seeds.as_ref().map(|s| parse_seeds(s, &err)).transpose()?;
         let duration = raw.duration.as_ref().map(|d| (*d.get_ref(), at(d.span())));
         if let Some(d) = &raw.duration {
             if !(d.get_ref().is_finite() && *d.get_ref() > 0.0) {
                 return Err(err(d.span(), "duration: must be a positive number of seconds".into()));
             }
         }
-        let trackers = raw
-            .trackers
-            .as_ref()
-            .map(|t| trackers(t, &err, "trackers"))
-            .transpose()?;
+        let trackers = raw.trackers.as_ref().map(|t| parse_trackers(t, &err)).transpose()?;
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let mut cells: Vec<SuiteCell> = Vec::new();
         for c in &raw.cell {
@@ -462,7 +458,7 @@ impl Suite {
             }
             let cerr = |span: Range<usize>, msg: String| err(span, format!("cell \"{name}\": {msg}"));
             let seeds = match (&c.seeds, &seeds) {
-                (Some(s), _) => seeds_of(s, &cerr)?,
+                (Some(s), _) => parse_seeds(s, &cerr)?,
                 (None, Some(s)) => s.clone(),
                 (None, None) => {
                     return Err(Error::parse(
@@ -473,7 +469,7 @@ impl Suite {
                 }
             };
             let trackers = match (&c.trackers, &trackers) {
-                (Some(t), _) => self::trackers(t, &cerr, "trackers")?,
+                (Some(t), _) => parse_trackers(t, &cerr)?,
                 (None, Some(t)) => t.clone(),
                 (None, None) => TrackerKind::ALL.to_vec(),
             };
@@ -556,16 +552,16 @@ impl Suite {
                     if let Err(e) = scene.clone().apply(&o) {
                         let (what, span) = match (&e, &c.cameras, &c.fps) {
                             (Error::Invalid { field, .. }, Some(cs), _) if field.starts_with("rig") => {
-                                (format!("cameras = {}", n.unwrap_or(0)), cs.span())
+                                (format!("cameras = {}: ", n.unwrap_or(0)), cs.span())
                             }
-                            (_, _, Some(fs)) => (format!("fps = {}", f.unwrap_or(0.0)), fs.span()),
+                            (_, _, Some(fs)) => (format!("fps = {}: ", f.unwrap_or(0.0)), fs.span()),
                             _ => (String::new(), c.scene.span()),
                         };
                         let msg = match e {
                             Error::Invalid { field, msg, .. } => format!("{field}: {msg}"),
                             other => other.to_string(),
                         };
-                        return Err(cerr(span, format!("{what}: {msg}")));
+                        return Err(cerr(span, format!("{what}{msg}")));
                     }
                 }
             }
@@ -637,8 +633,8 @@ fn name_the_key(e: Error, text: &str) -> Error {
 }
 
 /// Checks a `seeds` value: a non-empty range `a..b` (inclusive) or list of distinct seeds ≥ 0.
-fn seeds(s: &Spanned<Seeds>, err: &dyn Fn(Range<usize>, String) -> Error, field: &str) -> Result<Vec<u64>> {
-    let bad = |m: String| err(s.span(), format!("{field}: {m}"));
+fn parse_seeds(s: &Spanned<Seeds>, err: &dyn Fn(Range<usize>, String) -> Error) -> Result<Vec<u64>> {
+    let bad = |m: String| err(s.span(), format!("seeds: {m}"));
     let v: Vec<i64> = match s.get_ref() {
         Seeds::Text(t) => match t.split_once("..") {
             Some((a, b)) => {
@@ -675,16 +671,12 @@ fn seeds(s: &Spanned<Seeds>, err: &dyn Fn(Range<usize>, String) -> Error, field:
     Ok(out)
 }
 
-fn seeds_of(s: &Spanned<Seeds>, err: &dyn Fn(Range<usize>, String) -> Error) -> Result<Vec<u64>> {
-    seeds(s, err, "seeds")
-}
-
 /// Checks a `trackers` list: known, distinct names, at least one.
-fn trackers(
+fn parse_trackers(
     t: &Spanned<Vec<Spanned<String>>>,
     err: &dyn Fn(Range<usize>, String) -> Error,
-    field: &str,
 ) -> Result<Vec<TrackerKind>> {
+    let field = "trackers";
     if t.get_ref().is_empty() {
         return Err(err(t.span(), format!("{field}: the list is empty")));
     }
