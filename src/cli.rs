@@ -282,22 +282,7 @@ pub fn score(args: &ScoreArgs) -> Result<()> {
         println!("marker recall          {:.4}", s.marker_recall);
         println!("false-alarm rejection  {:.4}", s.false_alarm_rejection);
         println!("label swaps            {}", s.label_swaps);
-        println!(
-            "3D marker RMSE         {:.1} mm (pose error, nominal subject)",
-            s.marker_rmse_mm
-        );
-        println!(
-            "3D marker RMSE, true   {:.1} mm seen, {:.1} mm all markers",
-            s.rmse_seen_mm, s.rmse_all_mm
-        );
-        match s.lock_s {
-            Some(t) => println!("lock-on                {t:.1} s (first 0.5 s window at ≥ 95%)"),
-            None => println!("lock-on                never (no 0.5 s window at ≥ 95%)"),
-        }
-        println!(
-            "longest wrong spell    {:.1} s (windows below 90%, after lock-on)",
-            s.longest_wrong_s
-        );
+        println!("3D marker RMSE         {:.1} mm", s.marker_rmse_mm);
         println!("joint angle RMSE       {:.2} deg", s.joint_rmse_deg);
         println!("frames                 {}", s.frames);
         println!(

@@ -13,7 +13,9 @@ use trellis_model::result::{read_labels, read_poses, Summary};
 use trellis_model::truth::{Label, Labels};
 use trellis_model::ObservedSequence;
 
-/// The scores of one run; shares are fractions in [0, 1].
+/// The scores of one run; shares are fractions in [0, 1]. The accuracy-over-time and true
+/// marker fields are the bench's (runs.csv, summaries) and are left out of the JSON of
+/// `trellis score --json`, whose keys stay as they were.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Score {
     pub detection_accuracy: f64,
@@ -30,15 +32,19 @@ pub struct Score {
     pub frames: usize,
     /// Start (s) of the first 0.5 s window at ≥ 95% detection accuracy; `None` if no window
     /// reaches it ([`windows::lock_s`]).
+    #[serde(skip_serializing, default)]
     pub lock_s: Option<f64>,
     /// Longest spell (s) of consecutive windows below 90%, from lock-on on
     /// ([`windows::longest_wrong_s`]).
+    #[serde(skip_serializing, default)]
     pub longest_wrong_s: f64,
     /// 3D marker RMSE (mm) of the solved markers against the true ones (`truth/markers.csv`,
     /// the simulated subject's, so model mismatch counts), over the markers some camera saw in
     /// that frame, in frames with a solved pose; NaN when there are none.
+    #[serde(skip_serializing, default)]
     pub rmse_seen_mm: f64,
     /// The same over every marker.
+    #[serde(skip_serializing, default)]
     pub rmse_all_mm: f64,
     pub ms_per_frame: f64,
     pub realtime_factor: f64,
