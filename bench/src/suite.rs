@@ -403,7 +403,9 @@ impl CellCtx<'_> {
         match e {
             Error::Parse { line, msg, .. } => {
                 let field = field_of_parse_error(paths, tables, line, &msg);
-                self.scene_error(&field, &msg)
+                // The scene names a field it was given in its own message (`field: msg`).
+                let msg = msg.strip_prefix(&format!("{field}: ")).unwrap_or(&msg);
+                self.scene_error(&field, msg)
             }
             Error::Invalid { field, msg, .. } => self.scene_error(&field, &msg),
             other => self.err(self.scene_line, other),
