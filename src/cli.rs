@@ -362,6 +362,10 @@ pub struct BenchArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub check: CheckArgs,
+    /// Keep every run's sequence and result under OUT/runs/{run}-{cell}-{cameras}c-{fps}fps-s{seed}-{tracker}/
+    /// (seq/ and res/), to look into a run with `trellis score` or `trellis dev`.
+    #[arg(long)]
+    pub keep: bool,
 }
 
 /// The regression check and the baseline, for a run and for a merge.
@@ -512,7 +516,8 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     );
     let staging = OutputDir::new(&args.out)?;
     let work = staging.path().join(".work");
-    let runs = run_jobs(&jobs, &work, &|| pb.inc(1));
+    let keep = args.keep.then(|| staging.path().join("runs"));
+    let runs = run_jobs(&jobs, &work, keep.as_deref(), &|| pb.inc(1));
     let _ = std::fs::remove_dir_all(&work);
     let runs = runs?;
     pb.finish_and_clear();

@@ -182,9 +182,18 @@ fn track_into(seq: &Path, res: &Path, kind: TrackerKind) -> Result<()> {
     write_results(res, &run.best, None, &run.subject, fps, &run.summary)
 }
 
+/// The folder name of a job's sequence and result under `runs/` when they are kept:
+/// `{index}-{cell}-{cameras}c-{fps}fps-s{seed}-{tracker}`.
+pub fn run_folder_name(job: &Job, cameras: usize, fps: f64) -> String {
+    let cell = if job.cell.is_empty() { "sweep" } else { &job.cell };
+    let seed = job.overrides.seed.unwrap_or(job.scene.seed);
+    format!("{:04}-{cell}-{cameras}c-{fps}fps-s{seed}-{}", job.index, job.tracker.name())
+}
+
 /// Runs `jobs` in parallel; `work` is a scratch folder; `progress()` is called after each
-/// run. Runs come back in job order.
-pub fn run_jobs(jobs: &[Job], work: &Path, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
+/// run. Runs come back in job order. With `keep`, each run's sequence and result stay in
+/// `keep/{run_folder_name}/{seq,res}` (to look into a failure) instead of being deleted.
+pub fn run_jobs(jobs: &[Job], work: &Path, keep: Option<&Path>, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
     jobs.par_iter()
         .map(|job| {
             let seq = work.join(format!("seq-{}", job.index));
@@ -192,8 +201,18 @@ pub fn run_jobs(jobs: &[Job], work: &Path, progress: &(dyn Fn() + Sync)) -> Resu
             let (cameras, fps) = simulate_into(job, &seq)?;
             track_into(&seq, &res, job.tracker)?;
             let score = score(&res, &seq)?;
-            let _ = std::fs::remove_dir_all(&seq);
-            let _ = std::fs::remove_dir_all(&res);
+            match keep {
+                Some(dir) => {
+                    let to = dir.join(run_folder_name(job, cameras, fps));
+                    std::fs::create_dir_all(&to).map_err(|e| Error::io(&to, e))?;
+                    std::fs::rename(&seq, to.join("seq")).map_err(|e| Error::io(&to, e))?;
+                    std::fs::rename(&res, to.join("res")).map_err(|e| Error::io(&to, e))?;
+                }
+                None => {
+                    let _ = std::fs::remove_dir_all(&seq);
+                    let _ = std::fs::remove_dir_all(&res);
+                }
+            }
             progress();
             Ok(Run {
                 index: job.index,
@@ -212,7 +231,7 @@ pub fn run_jobs(jobs: &[Job], work: &Path, progress: &(dyn Fn() + Sync)) -> Resu
 /// called after each run. Runs come back in cell order.
 pub fn run_sweep(spec: &SweepSpec, work: &Path, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
     let jobs = shard(spec.jobs()?, spec.shard);
-    run_jobs(&jobs, work, progress)
+    run_jobs(&jobs, work, None, progress)
 }
 
 /// The header of `runs.csv`; the timing columns come last, so `cut -d, -f1-18` gives the
