@@ -10,8 +10,8 @@
 //! The sequence is the simulator's, so its occlusions are geometrically right: `scenes/paper.toml`,
 //! seed 40, 4 s, where at frame 80 the right toe reappears in camera 0 beside the occluded
 //! right ankle. The test first checks that premise against the truth, so a change to the
-//! simulator that moves the moment fails with a clear message; `cargo run --release -p
-//! trellis-tracker --example find_toe -- SEQDIR...` lists such moments in other sequences.
+//! simulator that moves the moment fails with a clear message; `trellis dev find-toe
+//! SEQDIR...` (docs/dev-tools.md) lists such moments in other sequences.
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
@@ -115,11 +115,7 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
     let rtoe = names.iter().position(|m| m == "RTOE");
     let name = |l: Option<usize>| l.map_or("FA", |m| names[m].as_str());
 
-    let sht = TrackerConfig {
-        states: 1,
-        hypotheses: 1,
-        ..TrackerConfig::default()
-    };
+    let sht = TrackerConfig::with_hypotheses(1, 1);
     let [sht_k, sht_next, sht_end] = track(&seq, sht, d);
     // The paper's MHT (default I, J, no visibility solve).
     let paper = TrackerConfig {

@@ -2,7 +2,7 @@
 //! detections with a hypothesis's predicted markers.
 //!
 //! Per camera the cost matrix is rectangular: rows are the N markers, columns the Q detections
-//! followed by N "missed" columns, one per marker (DESIGN §1.3). Every detection is a false
+//! followed by N "missed" columns, one per marker (docs/tracker.md, step 3). Every detection is a false
 //! alarm by default, so assigning marker r to detection q costs
 //! `-ln(P_D(r) g(z_q; u_r, S_r)) + ln(λ_FA / A)`, leaving r unseen costs `-ln(1 - P_D(r))`,
 //! and every other missed column and every pair outside the χ² gate is forbidden. Each
@@ -18,12 +18,22 @@ use nalgebra::{Matrix2, Point2};
 /// detected and the innovation covariance of its detection.
 #[derive(Clone, Debug, Default)]
 pub struct CameraPrediction {
+    /// Per marker, its projection (px; `None` behind the camera).
     pub uv: Vec<Option<Point2<f64>>>,
+    /// Per marker, the probability P_D = λ_D · v that it is detected.
     pub pd: Vec<f64>,
+    /// Per marker, the innovation covariance S of its detection (px²).
     pub cov: Vec<Matrix2<f64>>,
 }
 
-#[derive(Clone, Copy, Debug)]
+/// Largest detection probability used (a marker is never certain to be seen).
+pub const MAX_DETECT_PROB: f64 = 1.0 - 1e-12;
+/// Smallest false-alarm rate used (false alarms per camera-frame), so a detection can always
+/// be one.
+pub const MIN_FALSE_ALARMS: f64 = 1e-12;
+
+/// The association's model of the clutter and its gate.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AssociationConfig {
     /// λ_FA: expected false alarms per camera-frame.
     pub false_alarms: f64,
@@ -47,7 +57,9 @@ pub type CameraAssociation = Vec<Option<usize>>;
 /// A joint association over all cameras with its cost (−log-likelihood up to a constant).
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointAssociation {
+    /// −log-likelihood up to the frame's shared constant (nats).
     pub cost: f64,
+    /// Per camera, the marker → detection map.
     pub cameras: Vec<CameraAssociation>,
 }
 
@@ -69,10 +81,10 @@ pub fn camera_costs(
     let n = pred.pd.len();
     let q = detections.len();
     let cols = q + n;
-    let ln_fa_density = (cfg.false_alarms.max(1e-12) / area).ln();
+    let ln_fa_density = (cfg.false_alarms.max(MIN_FALSE_ALARMS) / area).ln();
     let mut data = vec![f64::INFINITY; n * cols];
     for r in 0..n {
-        let pd = pred.pd[r].clamp(0.0, 1.0 - 1e-12);
+        let pd = pred.pd[r].clamp(0.0, MAX_DETECT_PROB);
         data[r * cols + q + r] = -(1.0 - pd).ln();
         let Some(u) = pred.uv[r] else { continue };
         if pd <= 0.0 {

@@ -1,9 +1,11 @@
 //! Trellis tracker: the multiple hypothesis tracker of Ringer & Lasenby (ECCV 2002) — the
 //! library a user embeds with real camera data. It reads only what a real system has (the
 //! detections, the rig and a nominal subject, as `trellis-model` types) and never sees truth.
+#![warn(missing_docs)]
 pub mod assign;
 pub mod association;
 pub mod calibrate;
+pub mod config;
 pub mod init;
 pub mod limbs;
 pub mod mht;
@@ -15,4 +17,5 @@ pub mod solver;
 pub mod spd;
 pub mod visibility;
 
-pub use mht::{Hypothesis, Tracker, TrackerConfig};
+pub use config::{RecoveryConfig, TrackerConfig};
+pub use mht::{Hypothesis, Tracker, Trellis};
