@@ -187,7 +187,11 @@ fn track_into(seq: &Path, res: &Path, kind: TrackerKind) -> Result<()> {
 pub fn run_folder_name(job: &Job, cameras: usize, fps: f64) -> String {
     let cell = if job.cell.is_empty() { "sweep" } else { &job.cell };
     let seed = job.overrides.seed.unwrap_or(job.scene.seed);
-    format!("{:04}-{cell}-{cameras}c-{fps}fps-s{seed}-{}", job.index, job.tracker.name())
+    format!(
+        "{:04}-{cell}-{cameras}c-{fps}fps-s{seed}-{}",
+        job.index,
+        job.tracker.name()
+    )
 }
 
 /// Runs `jobs` in parallel; `work` is a scratch folder; `progress()` is called after each

@@ -7,6 +7,7 @@
 pub mod camera;
 pub mod detections;
 pub mod error;
+pub mod mjcf;
 pub mod qca;
 pub mod result;
 pub mod rig;

@@ -6,7 +6,6 @@ pub mod detect;
 pub mod draw;
 pub mod events;
 pub mod image_detect;
-pub mod mjcf;
 pub mod occlusion;
 pub mod population;
 pub mod random_rig;

@@ -25,12 +25,12 @@
 //! Every value comes from the subject's own salted streams (stature, segments, each marker),
 //! and all of them are recorded ([`SubjectVariation`]) with the varied body's MJCF.
 use crate::draw::{salt, stream};
-use crate::mjcf::{varied_subject, with_comment, BodyEdit};
 use crate::scene::SubjectSpec;
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use trellis_model::mjcf::{varied_subject, with_comment, BodyEdit};
 use trellis_model::truth::{MarkerOffset, SegmentFactor, SubjectVariation};
 use trellis_model::{Result, Shape, ShapeKind, Subject};
 

@@ -1,16 +1,17 @@
-//! The varied subject as MJCF text (`truth/subject.xml`): the nominal model's file with the
-//! lengths and marker sites of the simulated body written in, everything else (comments,
-//! joints, limits, names) kept as it was.
+//! A varied subject as MJCF text — the simulator's `truth/subject.xml`, the tracker's
+//! calibrated `subject.xml` — the nominal model's file with the lengths and marker sites of
+//! the varied body written in, everything else (comments, joints, limits, names) kept as it
+//! was.
 //!
 //! The simulated body is compiled from that text, so `truth/subject.xml` is exactly the body
 //! that was simulated (MuJoCo derives the rest — inertial frames, which it also uses to place
 //! a body's only geom — as for any model). The text is checked against [`Subject::perturbed`]
 //! (the compiled nominal model edited in place): if the file sets positions or sizes in ways
 //! this rewrite does not follow (defaults classes, frames), the simulation stops with an error.
+use crate::{Error, Result, Subject};
 use mujoco_rs::prelude::*;
 use nalgebra::Vector3;
 use std::ops::Range;
-use trellis_model::{Error, Result, Subject};
 
 /// How the simulated body differs from the nominal one (as [`Subject::perturbed`] takes it).
 pub struct BodyEdit<'a> {
