@@ -204,6 +204,17 @@ pub struct TrackArgs {
     /// likelihood's visibility terms.
     #[arg(long)]
     pub no_visibility_solve: bool,
+    /// Track with this rig instead of the folder's observations/rig.toml: a rig.toml or a
+    /// Qualisys calibration (.qca, .qca.txt) with the same cameras.
+    #[arg(long, value_name = "FILE")]
+    pub rig: Option<PathBuf>,
+    /// Start from this subject model (MJCF) instead of the folder's observations/subject.xml,
+    /// e.g. the calibrated RESDIR/subject.xml of an earlier take of the same performer.
+    #[arg(long, value_name = "FILE.xml")]
+    pub subject: Option<PathBuf>,
+    /// Take the subject model as exact: no fit of its stature, segments and marker placement.
+    #[arg(long)]
+    pub no_shape_fit: bool,
 }
 
 impl TrackArgs {
@@ -216,6 +227,7 @@ impl TrackArgs {
         cfg.motion.prior = !self.no_prior;
         cfg.motion.prediction_covariance = !self.paper_covariance;
         cfg.visibility_solve = !self.no_visibility_solve;
+        cfg.shape.enabled = !self.no_shape_fit;
         cfg
     }
 }
@@ -236,8 +248,15 @@ pub fn run_tracker(seq: ObservedSequence, cfg: TrackerConfig, show_progress: boo
 }
 
 /// Tracks the sequence in `seqdir` and writes the result folder `out`.
-fn track_to(seqdir: &Path, out: &Path, cfg: TrackerConfig) -> Result<Summary> {
-    let seq = ObservedSequence::load(seqdir)?;
+fn track_to(args: &TrackArgs, cfg: TrackerConfig) -> Result<Summary> {
+    let (seqdir, out) = (&args.seqdir, &args.out);
+    let mut seq = ObservedSequence::load(seqdir)?;
+    if let Some(rig) = &args.rig {
+        seq = seq.with_rig(rig).context("--rig")?;
+    }
+    if let Some(subject) = &args.subject {
+        seq = seq.with_subject(subject).context("--subject")?;
+    }
     let fps = seq.meta.fps;
     let run = run_tracker(seq, cfg, true);
     write_results(out, &run.best, Some(&run.online), &run.subject, fps, &run.summary)
@@ -246,7 +265,7 @@ fn track_to(seqdir: &Path, out: &Path, cfg: TrackerConfig) -> Result<Summary> {
 }
 
 pub fn track(args: &TrackArgs) -> Result<()> {
-    let summary = track_to(&args.seqdir, &args.out, args.config())?;
+    let summary = track_to(args, args.config())?;
     println!(
         "tracked {} frames (I = {}, J = {}) in {:.2} ms/frame; wrote {}",
         summary.frames,

@@ -35,6 +35,28 @@ pub struct Summary {
     pub stage_ms_per_frame: std::collections::BTreeMap<String, f64>,
     /// Input problems worked around.
     pub warnings: usize,
+    /// The subject's shape as the tracker fitted it (absent when it did not fit one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub subject: Option<SubjectReport>,
+}
+
+/// The subject's shape fitted while tracking, against the nominal model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SubjectReport {
+    /// Overall scale of every length.
+    pub scale: f64,
+    /// Standing height of the fitted body (m).
+    pub stature_m: f64,
+    /// Standing height of the nominal model (m).
+    pub model_stature_m: f64,
+    /// Per body (by name), its segment's relative length change beyond the scale.
+    pub segments: std::collections::BTreeMap<String, f64>,
+    /// Per marker (by name), its offset (mm) from the nominal site.
+    pub marker_offsets_mm: std::collections::BTreeMap<String, f64>,
+    /// Fits of the whole shape made while tracking.
+    pub fits: usize,
+    /// What the fitted body still leaves of the markers' places (mm, 3D std).
+    pub model_spread_mm: f64,
 }
 
 impl Summary {
@@ -181,8 +203,9 @@ pub fn write_c3d(
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
-/// Writes the whole result folder (created if missing): the best path, and the fixed-lag
-/// output as `labels_online.csv` when given.
+/// Writes the whole result folder (created if missing): the best path, the fixed-lag
+/// output as `labels_online.csv` when given, and `subject.xml`, the subject the poses are of
+/// (the tracker's calibrated body).
 pub fn write_results(
     dir: &Path,
     results: &[FrameResult],
@@ -209,6 +232,7 @@ pub fn write_results(
         &subject.marker_names,
         fps,
     )?;
+    write_atomic(&dir.join("subject.xml"), subject.xml.as_bytes())?;
     let json = serde_json::to_string_pretty(summary).expect("summary serialises");
     write_atomic(&dir.join("summary.json"), json.as_bytes())
 }

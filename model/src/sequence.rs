@@ -49,29 +49,7 @@ impl ObservedSequence {
         let meta = Meta::load(&meta_path)?;
         let rig_path = obs_dir.join("rig.toml");
         let rig = Rig::load(&rig_path)?;
-        if rig.cameras.len() != meta.cameras.len() {
-            return Err(Error::invalid(
-                &rig_path,
-                "camera",
-                format!(
-                    "{} cameras, but meta.toml lists {}",
-                    rig.cameras.len(),
-                    meta.cameras.len()
-                ),
-            ));
-        }
-        for (i, (c, m)) in rig.cameras.iter().zip(&meta.cameras).enumerate() {
-            if c.width != m.width || c.height != m.height {
-                return Err(Error::invalid(
-                    &rig_path,
-                    format!("camera[{i}]"),
-                    format!(
-                        "image {}×{} does not match meta.toml's {}×{}",
-                        c.width, c.height, m.width, m.height
-                    ),
-                ));
-            }
-        }
+        check_rig(&rig, &meta, &rig_path)?;
         let subject = Subject::load(&obs_dir.join(&meta.subject), &meta.markers)?;
         let (observations, warnings) =
             Observations::load(&obs_dir.join("detections.csv"), meta.frames, meta.cameras.len())?;
@@ -83,6 +61,35 @@ impl ObservedSequence {
             warnings,
         })
     }
+}
+
+/// Checks that `rig` (read from `path`) has the cameras `meta` lists: the same count and
+/// image sizes.
+fn check_rig(rig: &Rig, meta: &Meta, path: &Path) -> Result<()> {
+    if rig.cameras.len() != meta.cameras.len() {
+        return Err(Error::invalid(
+            path,
+            "camera",
+            format!(
+                "{} cameras, but meta.toml lists {}",
+                rig.cameras.len(),
+                meta.cameras.len()
+            ),
+        ));
+    }
+    for (i, (c, m)) in rig.cameras.iter().zip(&meta.cameras).enumerate() {
+        if c.width != m.width || c.height != m.height {
+            return Err(Error::invalid(
+                path,
+                format!("camera[{i}]"),
+                format!(
+                    "image {}×{} does not match meta.toml's {}×{}",
+                    c.width, c.height, m.width, m.height
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A whole sequence in memory: what a tracker may read, and the truth.
@@ -102,6 +109,22 @@ pub struct Sequence {
 }
 
 impl ObservedSequence {
+    /// Replaces the sequence's rig with the one in `path` (rig.toml or a Qualisys .qca):
+    /// same camera count and image sizes as `meta.toml`, so the detections still fit.
+    pub fn with_rig(mut self, path: &Path) -> Result<ObservedSequence> {
+        let rig = Rig::load(path)?;
+        check_rig(&rig, &self.meta, path)?;
+        self.rig = rig;
+        Ok(self)
+    }
+
+    /// Replaces the subject with the MJCF in `path` (a calibrated `subject.xml` written by
+    /// `trellis track`, say), with the sequence's marker set.
+    pub fn with_subject(mut self, path: &Path) -> Result<ObservedSequence> {
+        self.subject = Subject::load(path, &self.meta.markers)?;
+        Ok(self)
+    }
+
     /// The sequence folder's `truth/`, read with this sequence's frames, cameras and markers.
     pub fn load_truth(&self, dir: &Path) -> Result<Truth> {
         Truth::load(

@@ -38,6 +38,7 @@ pub struct Joint {
 }
 
 /// The skeleton and marker set the tracker is given (or the simulator animates).
+#[derive(Clone)]
 pub struct Subject {
     pub model: Arc<MjModel>,
     /// The MJCF text the model was compiled from (written beside observations).

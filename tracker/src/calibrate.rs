@@ -82,9 +82,23 @@ impl BodyShape {
         }
     }
 
-    /// The nominal subject with this shape.
+    /// The nominal subject with this shape, edited in place (fast: the fit's Jacobians
+    /// rebuild it per parameter; markers are exact, a lone geom stays where its nominal
+    /// inertial frame puts it).
     pub fn apply(&self, nominal: &Subject) -> Subject {
         nominal.perturbed(self.scale, &self.segments, &self.offsets)
+    }
+
+    /// The nominal subject with this shape compiled from its rewritten MJCF, so geoms and the
+    /// text (for `subject.xml`) are exact too; [`BodyShape::apply`] when the nominal file
+    /// cannot be rewritten.
+    pub fn compiled(&self, nominal: &Subject) -> Subject {
+        let edit = trellis_model::mjcf::BodyEdit {
+            scale: self.scale,
+            limb: &self.segments,
+            offsets: &self.offsets,
+        };
+        trellis_model::mjcf::varied_subject(nominal, &edit).unwrap_or_else(|_| self.apply(nominal))
     }
 
     /// The stature this shape gives the nominal subject (m): the model's standing height
@@ -218,6 +232,34 @@ fn residuals(subject: &Subject, rig: &Rig, samples: &[Sample], sigma: f64) -> Ve
         }
     }
     out
+}
+
+/// The 3D spread (m) of the markers about their places in `subject` that the residuals of
+/// `samples` show beyond the detection noise σ: each detection's squared residual (px²) is
+/// σ² per axis plus (f/z)² s² for a marker spread s seen at depth z by a focal length f, so
+/// s² = (Σ |r|² − (2n − p) σ²) / Σ 2 (f/z)² over n detections, p the dofs the fit took. It
+/// tells how much the body model itself is off — before the shape is fitted, or what a fitted
+/// shape still leaves.
+pub fn excess_spread(subject: &Subject, rig: &Rig, samples: &[Sample], sigma_px: f64, fitted_dof: usize) -> f64 {
+    let mut data = subject.data();
+    let (mut sq, mut n, mut gain) = (0.0, 0usize, 0.0);
+    for s in samples {
+        subject.set_pose(&mut data, &s.qpos);
+        let markers = subject.markers(&data);
+        for o in &s.obs {
+            let cam = &rig.cameras[o.camera];
+            let Some(u) = cam.project(&markers[o.marker]) else { continue };
+            let z = cam.to_camera(&markers[o.marker]).z;
+            sq += (u - o.z).norm_squared();
+            n += 1;
+            gain += 2.0 * (0.5 * (cam.fx + cam.fy) / z).powi(2);
+        }
+    }
+    if n == 0 || gain == 0.0 {
+        return 0.0;
+    }
+    let dof = (2 * n).saturating_sub(fitted_dof) as f64;
+    ((sq - dof * sigma_px * sigma_px).max(0.0) / gain).sqrt()
 }
 
 /// Huber weights of whitened residual pairs (one weight per observation, applied to both).

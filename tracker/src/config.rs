@@ -8,6 +8,7 @@
 //! several hypotheses is off at I = 1 or J = 1), which is how the tracker used to decide them
 //! itself. I = J = 1 with every switch on is to become the fair single-hypothesis baseline.
 use crate::association::AssociationConfig;
+use crate::calibrate::CalibrationConfig;
 use crate::predict::MotionConfig;
 use crate::solver::SolverConfig;
 use crate::visibility::VisibilityModel;
@@ -45,6 +46,8 @@ pub struct TrackerConfig {
     pub smoothing: bool,
     /// The mechanisms that find a lost subject, limb or facing again, and their margins.
     pub recovery: RecoveryConfig,
+    /// Fitting the subject's shape (stature, segments, marker placement) while tracking.
+    pub shape: ShapeConfig,
 }
 
 impl Default for TrackerConfig {
@@ -71,6 +74,7 @@ impl TrackerConfig {
             visibility_solve: true,
             smoothing: true,
             recovery: RecoveryConfig::default(),
+            shape: ShapeConfig::default(),
         };
         cfg.set_hypotheses(states, hypotheses);
         cfg
@@ -151,6 +155,50 @@ impl Default for RecoveryConfig {
             lost_frames: 3,
             partial_frames: 3,
             max_refreshes: 3,
+        }
+    }
+}
+
+/// Fitting the subject's shape while tracking: the overall scale at start-up, then the whole
+/// shape (scale, segment lengths, marker offsets) to labelled frames of the best path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShapeConfig {
+    /// Fit the shape at all (off: the nominal model is taken as exact, as the paper does).
+    pub enabled: bool,
+    /// Fit the overall scale at the first start-up.
+    pub startup_scale: bool,
+    /// Seconds between the committed frames kept for the fit.
+    pub sample_interval_s: f64,
+    /// Frames kept before the first fit of the whole shape (then again at twice and four
+    /// times as many).
+    pub first_fit_samples: usize,
+    /// Fewest labelled detections of a frame worth keeping (and of a start for its scale).
+    pub min_detections: usize,
+    /// Smallest share of a frame's detections its labels must explain to be kept.
+    pub min_explained: f64,
+    /// Std (m) of a marker's place that the nominal model leaves before the first fit (skin
+    /// offsets and segment errors of a few percent): it widens the association's gates and
+    /// the likelihood's spread until the shape is known.
+    pub uncalibrated_sd_m: f64,
+    /// The same after a fit of the whole shape (what a fitted rigid body cannot follow: skin
+    /// and marker wobble).
+    pub calibrated_sd_m: f64,
+    /// The fit itself: the prior on how far people are from the model, robustness, rounds.
+    pub fit: CalibrationConfig,
+}
+
+impl Default for ShapeConfig {
+    fn default() -> Self {
+        ShapeConfig {
+            enabled: true,
+            startup_scale: true,
+            sample_interval_s: 0.1,
+            first_fit_samples: 12,
+            min_detections: 8,
+            min_explained: 0.6,
+            uncalibrated_sd_m: 0.015,
+            calibrated_sd_m: 0.003,
+            fit: CalibrationConfig::default(),
         }
     }
 }

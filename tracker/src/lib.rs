@@ -17,5 +17,5 @@ pub mod solver;
 pub mod spd;
 pub mod visibility;
 
-pub use config::{RecoveryConfig, TrackerConfig};
+pub use config::{RecoveryConfig, ShapeConfig, TrackerConfig};
 pub use mht::{Hypothesis, Tracker, Trellis};

@@ -73,6 +73,7 @@ pub fn track_sequence_with(
         .map(|(k, v)| (k.to_string(), 1e3 * v / n))
         .collect(),
         warnings: warnings.len(),
+        subject: tracker.subject_report(),
     };
     TrackRun {
         best,

@@ -47,9 +47,11 @@ impl Context {
         let sigma2 = self.cfg.solver.sigma_px * self.cfg.solver.sigma_px;
         let vis = &self.cfg.visibility;
         let nv = s.nv;
-        // Per marker, the 3×3 covariance of its predicted position.
+        // Per marker, the 3×3 covariance of its predicted position: the spread's, plus how far
+        // the body model itself may put it (before and after the shape fit).
+        let body = Matrix3::identity() * (self.body_sd_m * self.body_sd_m);
         let marker_cov: Vec<Matrix3<f64>> = (0..markers.len())
-            .map(|m| match spread {
+            .map(|m| body + match spread {
                 Spread::None => Matrix3::zeros(),
                 Spread::Isotropic(v) => Matrix3::identity() * (v * v),
                 Spread::Limb { markers, spread, still } => {

@@ -29,6 +29,7 @@ use crate::predict::{ConstantVelocity, Predictor, ProcessNoise};
 use crate::solver::{Observation, SolverPool};
 use input::InputLog;
 use monitor::Monitor;
+use shape::ShapeFit;
 use nalgebra::{DMatrix, Point2};
 use rayon::prelude::*;
 use trellis::Node;
@@ -47,11 +48,16 @@ mod monitor;
 mod reacquire;
 mod scoring;
 mod select;
+mod shape;
 mod smooth;
 mod startup;
 #[cfg(test)]
 mod testutil;
 pub mod trellis;
+
+/// Scales of the current body estimate that the first start-up tries (people differ from the
+/// nominal model by about ±10% in stature).
+const STARTUP_SCALES: [f64; 3] = [0.9, 1.0, 1.1];
 
 /// Per-frame counters for the bench's timing breakdown (seconds, summed over threads).
 #[derive(Clone, Copy, Debug, Default)]
@@ -88,6 +94,9 @@ struct Context {
     noise: ProcessNoise,
     /// Solvers reused across frames and workers.
     pool: SolverPool,
+    /// Std (m) of a marker's position that the body model itself leaves: the subject's
+    /// shape before it is fitted, and what remains after (skin, marker wobble).
+    body_sd_m: f64,
 }
 
 /// A candidate for the next frame's list of hypotheses.
@@ -133,6 +142,7 @@ pub struct Tracker {
     trellis: Trellis<Node>,
     input: InputLog,
     monitor: Monitor,
+    shape: ShapeFit,
     times: StageTimes,
 }
 
@@ -140,6 +150,9 @@ impl Tracker {
     /// A tracker of `subject` seen by `rig` at `fps` frames per second.
     pub fn new(subject: Subject, rig: Rig, cfg: TrackerConfig, fps: f64) -> Tracker {
         let dt = 1.0 / fps;
+        let mut shape_cfg = cfg.shape;
+        shape_cfg.fit.sigma_px = cfg.solver.sigma_px;
+        let shape = ShapeFit::new(shape_cfg, subject.clone(), fps);
         let ctx = Context {
             areas: rig.cameras.iter().map(Camera::area).collect(),
             limbs: limbs(&subject),
@@ -147,12 +160,14 @@ impl Tracker {
             predictor: Box::new(ConstantVelocity::for_interval(dt)),
             noise: ProcessNoise::new(&cfg.motion, dt, subject.nv),
             pool: SolverPool::default(),
+            body_sd_m: if cfg.shape.enabled { cfg.shape.uncalibrated_sd_m } else { 0.0 },
             subject,
             rig,
             cfg,
         };
         Tracker {
             monitor: Monitor::new(&ctx.cfg.recovery),
+            shape,
             ctx,
             trellis: Trellis::default(),
             input: InputLog::default(),
@@ -196,10 +211,120 @@ impl Tracker {
         self.trellis.len()
     }
 
+    /// The shape fitted to the subject so far, relative to the nominal model.
+    pub fn body_shape(&self) -> &crate::calibrate::BodyShape {
+        self.shape.shape()
+    }
+
+    /// The nominal model the tracker was given.
+    pub fn nominal_subject(&self) -> &Subject {
+        self.shape.nominal()
+    }
+
+    /// The fitted shape for `summary.json`; `None` when the shape fit is off.
+    pub fn subject_report(&self) -> Option<trellis_model::result::SubjectReport> {
+        if !self.ctx.cfg.shape.enabled {
+            return None;
+        }
+        let nominal = self.shape.nominal();
+        let shape = self.shape.shape();
+        let body = |b: usize| {
+            nominal
+                .model
+                .id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, b)
+                .map_or_else(|| format!("body{b}"), str::to_string)
+        };
+        Some(trellis_model::result::SubjectReport {
+            scale: shape.scale,
+            stature_m: crate::calibrate::standing_height(&self.ctx.subject),
+            model_stature_m: crate::calibrate::standing_height(nominal),
+            segments: shape
+                .segments
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| **g != 0.0)
+                .map(|(b, g)| (body(b), *g))
+                .collect(),
+            marker_offsets_mm: nominal
+                .marker_names
+                .iter()
+                .zip(&shape.offsets)
+                .map(|(n, o)| (n.clone(), 1e3 * o.norm()))
+                .collect(),
+            fits: self.shape.fits(),
+            model_spread_mm: 1e3 * self.ctx.body_sd_m,
+        })
+    }
+
+    /// Rebuilds the context around a new body (same joints and markers).
+    fn set_subject(&mut self, subject: Subject) {
+        self.ctx.twin = startup::twins(&subject);
+        self.ctx.limbs = limbs(&subject);
+        self.ctx.subject = subject;
+        // Pooled solvers hold MuJoCo data of the old body.
+        self.ctx.pool = SolverPool::default();
+    }
+
+    /// The start-up's scale search: start-up runs with the body scaled to 0.9, 1 and 1.1 of the
+    /// current estimate (people differ from the model by that much, and a start with the
+    /// wrong scale can settle on a wrong heading); from the best, the frame's labels give a
+    /// scale fit and start-up runs again with it while the scale still moves (at most three
+    /// times). The body whose best start explains the frame best is kept.
+    fn startup_shape(&mut self, frame: &[Vec<Point2<f64>>]) {
+        use crate::calibrate::BodyShape;
+        let base = self.shape.shape().clone();
+        // (score, shape, best start's pose and labelled detections)
+        let mut tried: Vec<(f64, BodyShape, Vec<f64>, Vec<Observation>)> = Vec::new();
+        let try_shape = |this: &mut Tracker, shape: BodyShape, tried: &mut Vec<_>| -> bool {
+            this.set_subject(shape.apply(this.shape.nominal()));
+            let fresh = this.ctx.initialise(frame, 0.0, None, None);
+            let Some(best) = select::best_candidate(fresh.iter()) else {
+                return false;
+            };
+            tried.push((best.log_prob, shape, best.qpos.clone(), observations(frame, &best.assoc)));
+            true
+        };
+        for f in STARTUP_SCALES {
+            let shape = BodyShape {
+                scale: base.scale * f,
+                ..base.clone()
+            };
+            if !try_shape(self, shape, &mut tried) {
+                break;
+            }
+        }
+        for _ in 0..3 {
+            let Some((_, shape, q, obs)) = tried.iter().max_by(|a, b| a.0.total_cmp(&b.0)).cloned() else {
+                break;
+            };
+            self.shape.set(shape.clone());
+            let Some(next) = self.shape.startup_scale(&self.ctx.rig, &q, obs) else {
+                break;
+            };
+            if tried.iter().any(|t| (next.scale / t.1.scale - 1.0).abs() < 0.003) {
+                break;
+            }
+            try_shape(self, next, &mut tried);
+        }
+        let Some((_, keep, q, obs)) = tried.into_iter().max_by(|a, b| a.0.total_cmp(&b.0)) else {
+            self.shape.set(base.clone());
+            self.set_subject(base.apply(self.shape.nominal()));
+            return;
+        };
+        self.shape.set(keep.clone());
+        self.set_subject(keep.compiled(self.shape.nominal()));
+        // How far the body is off, from the start's own residuals.
+        self.ctx.body_sd_m = self.shape.spread_at(&self.ctx.subject, &self.ctx.rig, &q, obs);
+        self.shape.started();
+    }
+
     /// Processes the next frame (one list of detections per camera, in the rig's order).
     /// Returns the fixed-lag output for frame k − L once k ≥ L.
     pub fn push(&mut self, frame: &[Vec<Point2<f64>>]) -> Option<FrameResult> {
         let frame = self.input.sanitise(&self.ctx.rig, frame);
+        if self.shape.wants_startup() && !self.trellis.last().iter().any(|n| n.qpos.is_some()) {
+            self.startup_shape(&frame);
+        }
         let ctx = &self.ctx;
         let rec = &ctx.cfg.recovery;
         let prev = self.trellis.last();
@@ -268,7 +393,27 @@ impl Tracker {
         self.trellis.push(nodes);
         self.input.keep(frame);
         let committed = self.trellis.committed_frame(self.ctx.cfg.lag);
+        if let Some(f) = committed {
+            self.offer_to_shape(f);
+        }
         committed.map(|f| self.path_result(f))
+    }
+
+    /// Offers committed frame `f` of the best path to the shape fit, and takes the rebuilt
+    /// body when a fit was made.
+    fn offer_to_shape(&mut self, f: usize) {
+        let path = self.trellis.best_path_from(f);
+        let node = &self.trellis.frame(f)[path[0]];
+        let Some(q) = node.qpos.as_deref() else {
+            return;
+        };
+        let frame = self.input.frame(f);
+        let obs = observations(frame, &node.assoc);
+        let detections = frame.iter().map(Vec::len).sum();
+        if let Some((subject, spread)) = self.shape.offer(&self.ctx.rig, f, q, obs, detections) {
+            self.set_subject(subject);
+            self.ctx.body_sd_m = spread;
+        }
     }
 
     /// Result of frame `f` along the path of the current best hypothesis (walked back only to

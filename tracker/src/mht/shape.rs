@@ -1,0 +1,148 @@
+//! The subject's shape, fitted while tracking ([`crate::calibrate`] does the fit): a real
+//! performer is a few percent taller or shorter than the nominal model, with segments and
+//! marker placement of their own, and at σ ≈ 1 px that alone can cost most of the labels.
+//!
+//! Two moments:
+//!
+//! * **start-up**: the first fresh start's best candidate gives one labelled frame, from which
+//!   the overall scale is fitted with the pose (lengths and markers held); the start-up is run
+//!   again with the scaled body, a few times while the scale still moves;
+//! * **while tracking**: the committed frames of the best path (frame k − L as frame k
+//!   arrives, when it explains most of its detections) are kept every `sample_interval_s`, and
+//!   at `first_fit_samples`, twice and four times that many the whole shape (scale, segments,
+//!   marker offsets) is fitted to them.
+//!
+//! After a fit the tracker's body is rebuilt; the hypotheses keep their poses (the next solve
+//! adapts them), and the calibrated body is what the results are written with.
+use crate::calibrate::{calibrate, excess_spread, BodyShape, CalibrationConfig, Sample};
+use crate::config::ShapeConfig;
+use crate::solver::Observation;
+use trellis_model::{Rig, Subject};
+
+/// The shape estimate and the labelled frames it is fitted to.
+pub(super) struct ShapeFit {
+    cfg: ShapeConfig,
+    nominal: Subject,
+    shape: BodyShape,
+    samples: Vec<Sample>,
+    /// Frames between samples.
+    every: usize,
+    /// The frame of the last sample.
+    last: Option<usize>,
+    /// Fits done while tracking.
+    fits: usize,
+    /// Whether the start-up scale was fitted.
+    started: bool,
+}
+
+impl ShapeFit {
+    pub(super) fn new(cfg: ShapeConfig, nominal: Subject, fps: f64) -> ShapeFit {
+        ShapeFit {
+            every: ((cfg.sample_interval_s * fps).round() as usize).max(1),
+            shape: BodyShape::nominal(&nominal),
+            nominal,
+            cfg,
+            samples: Vec::new(),
+            last: None,
+            fits: 0,
+            started: false,
+        }
+    }
+
+    /// The current estimate.
+    pub(super) fn shape(&self) -> &BodyShape {
+        &self.shape
+    }
+
+    /// The nominal model the shape is relative to.
+    pub(super) fn nominal(&self) -> &Subject {
+        &self.nominal
+    }
+
+    /// Fits of the whole shape made so far.
+    pub(super) fn fits(&self) -> usize {
+        self.fits
+    }
+
+    /// Whether the start-up scale should still be fitted.
+    pub(super) fn wants_startup(&self) -> bool {
+        self.cfg.enabled && self.cfg.startup_scale && !self.started
+    }
+
+    /// The scale fitted to one labelled frame (pose `qpos`, detections `obs`), lengths and
+    /// markers held at the current estimate; `None` when the frame has too few detections.
+    pub(super) fn startup_scale(&self, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> Option<BodyShape> {
+        if obs.len() < self.cfg.min_detections {
+            return None;
+        }
+        let held = CalibrationConfig {
+            segment_sd: 1e-6,
+            offset_sd_m: 1e-6,
+            ..self.cfg.fit
+        };
+        let mut one = [Sample {
+            qpos: qpos.to_vec(),
+            obs,
+        }];
+        Some(calibrate(&self.nominal, rig, &mut one, &self.shape, &held))
+    }
+
+    /// How far (m) the body model `subject` is off at one labelled frame (pose `qpos`,
+    /// detections `obs`) beyond the detection noise, within the configured bounds.
+    pub(super) fn spread_at(&self, subject: &Subject, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> f64 {
+        let one = [Sample {
+            qpos: qpos.to_vec(),
+            obs,
+        }];
+        let s = excess_spread(subject, rig, &one, self.cfg.fit.sigma_px, subject.nv);
+        s.clamp(self.cfg.calibrated_sd_m, self.cfg.uncalibrated_sd_m)
+    }
+
+    /// Takes `shape` as the estimate (after the start-up search).
+    pub(super) fn set(&mut self, shape: BodyShape) {
+        self.shape = shape;
+    }
+
+    /// The start-up search is over.
+    pub(super) fn started(&mut self) {
+        self.started = true;
+    }
+
+    /// Offers committed frame `k` (its pose and labelled detections, and how many detections
+    /// it had); returns the subject rebuilt with a new fit when one was made, and the spread
+    /// (m) the fitted body still leaves.
+    pub(super) fn offer(
+        &mut self,
+        rig: &Rig,
+        k: usize,
+        qpos: &[f64],
+        obs: Vec<Observation>,
+        detections: usize,
+    ) -> Option<(Subject, f64)> {
+        if !self.cfg.enabled || self.fits >= 3 {
+            return None;
+        }
+        if self.last.is_some_and(|l| k < l + self.every) {
+            return None;
+        }
+        // Frames that explain few of their detections are poor evidence of the body.
+        if obs.len() < self.cfg.min_detections || (obs.len() as f64) < self.cfg.min_explained * detections as f64 {
+            return None;
+        }
+        self.last = Some(k);
+        self.samples.push(Sample {
+            qpos: qpos.to_vec(),
+            obs,
+        });
+        let due = self.cfg.first_fit_samples << self.fits;
+        if self.samples.len() < due {
+            return None;
+        }
+        self.shape = calibrate(&self.nominal, rig, &mut self.samples, &self.shape, &self.cfg.fit);
+        self.fits += 1;
+        let subject = self.shape.compiled(&self.nominal);
+        let dof = self.samples.len() * subject.nv + 1 + self.shape.segments.len() + 3 * subject.n_markers();
+        let left = excess_spread(&subject, rig, &self.samples, self.cfg.fit.sigma_px, dof);
+        Some((subject, left.clamp(0.0, self.cfg.uncalibrated_sd_m)))
+    }
+}
