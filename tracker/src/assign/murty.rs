@@ -281,9 +281,49 @@ fn restore(work: &mut [f64], costs: &CostMatrix, pairs: &[(usize, usize)]) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::bench::SplitMix64;
-    use super::super::testutil::{assert_distinct, assert_k_best, assert_valid, enumerate_all, random_matrix};
+    use super::super::bench::{tracker_frame, SplitMix64};
+    use super::super::testutil::{
+        assert_distinct, assert_k_best, assert_valid, block_tracker, enumerate_all, random_matrix, reference_k_best,
+    };
     use super::*;
+
+    /// Against plain Murty (every subproblem solved from scratch) on matrices too large to
+    /// enumerate: dense and sparse rectangles, tracker-shaped N × (Q + N) matrices (one missed
+    /// column per marker, ∞ elsewhere, gates) and integer costs full of exact ties. Fails if a
+    /// child's bound overestimates, a pruned child was needed, a re-augmentation or the
+    /// tie-breaking goes wrong, or the list comes out in another order.
+    #[test]
+    fn matches_plain_murty_on_larger_and_tracker_shaped_matrices() {
+        let mut rng = SplitMix64::new(16);
+        let mut long_lists = 0;
+        for i in 0..400 {
+            let integer = i % 3 == 0;
+            let costs = match i % 4 {
+                0 => {
+                    let rows = 1 + rng.below(14);
+                    let (cols, p) = (rows + rng.below(8), [0.0, 0.0, 0.2, 0.5][rng.below(4)]);
+                    random_matrix(&mut rng, rows, cols, p, integer)
+                }
+                1 => {
+                    let (n, q, blocks) = (1 + rng.below(14), rng.below(18), 1 + rng.below(3));
+                    let p_gate = 0.3 + 0.6 * rng.next_f64();
+                    block_tracker(&mut rng, n, q, blocks, p_gate, integer)
+                }
+                2 => tracker_frame(2 + rng.below(16), rng.below(22), rng.next_u64()),
+                _ => {
+                    let rows = 2 + rng.below(9);
+                    let cols = rows + rng.below(4);
+                    random_matrix(&mut rng, rows, cols, 0.1, true)
+                }
+            };
+            let k = [1, 2, 4, 10, 25, 60][i % 6];
+            let want = reference_k_best(&costs, k);
+            let got = murty_k_best(&costs, k);
+            assert_eq!(got, want, "case {i} ({}×{}, k={k})", costs.rows(), costs.cols());
+            long_lists += usize::from(got.len() >= 25);
+        }
+        assert!(long_lists > 60, "too few long lists ({long_lists})");
+    }
 
     #[test]
     fn matches_full_enumeration_on_random_problems() {

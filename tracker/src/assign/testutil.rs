@@ -1,6 +1,7 @@
 //! Reference implementations and random inputs shared by the assignment tests.
 
 use super::bench::SplitMix64;
+use super::lap::solve;
 use super::matrix::{Assignment, CostMatrix};
 
 /// Every feasible assignment (injective, finite entries), sorted by cost then `row_to_col`.
@@ -125,4 +126,74 @@ pub fn assert_distinct(list: &[Assignment], what: &str) {
     let mut seen: Vec<&Vec<usize>> = list.iter().map(|a| &a.row_to_col).collect();
     seen.sort();
     assert!(seen.windows(2).all(|w| w[0] != w[1]), "{what}: duplicate assignment");
+}
+
+/// Murty's method at its plainest, as a reference for the optimized one: every subproblem is
+/// solved from scratch by [`solve`] on a copy of the matrix with its fixed rows forced and its
+/// forbidden pairs set to infinity, children are created eagerly in row order, and the queue is
+/// a list searched for its (cost, `row_to_col`) minimum. Since each subproblem reports its
+/// lexicographically smallest optimum, the output is the first `k` feasible assignments by
+/// (cost, `row_to_col`) whatever the partition order, as the optimized version promises.
+pub fn reference_k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
+    struct Sub {
+        fixed: Vec<bool>,
+        forbidden: Vec<(usize, usize)>,
+        best: Assignment,
+    }
+    let (n, m) = (costs.rows(), costs.cols());
+    let solve_sub = |fixed: &[bool], forced: &[usize], forbidden: &[(usize, usize)]| {
+        let mut sub = costs.clone();
+        for r in (0..n).filter(|&r| fixed[r]) {
+            let c = forced[r];
+            (0..m)
+                .filter(|&c2| c2 != c)
+                .for_each(|c2| sub.set(r, c2, f64::INFINITY));
+            (0..n)
+                .filter(|&r2| r2 != r)
+                .for_each(|r2| sub.set(r2, c, f64::INFINITY));
+        }
+        forbidden.iter().for_each(|&(r, c)| sub.set(r, c, f64::INFINITY));
+        let row_to_col = solve(&sub)?.assignment.row_to_col;
+        Some(Assignment {
+            cost: costs.assignment_cost(&row_to_col),
+            row_to_col,
+        })
+    };
+    let mut queue: Vec<Sub> = Vec::new();
+    if let Some(best) = solve_sub(&vec![false; n], &vec![0; n], &[]) {
+        queue.push(Sub {
+            fixed: vec![false; n],
+            forbidden: Vec::new(),
+            best,
+        });
+    }
+    let mut out = Vec::new();
+    while out.len() < k && !queue.is_empty() {
+        let i = (0..queue.len())
+            .min_by(|&a, &b| queue[a].best.rank_cmp(&queue[b].best))
+            .unwrap();
+        let Sub {
+            mut fixed,
+            mut forbidden,
+            best,
+        } = queue.swap_remove(i);
+        for r in 0..n {
+            if fixed[r] {
+                continue;
+            }
+            forbidden.push((r, best.row_to_col[r]));
+            if let Some(child) = solve_sub(&fixed, &best.row_to_col, &forbidden) {
+                queue.push(Sub {
+                    fixed: fixed.clone(),
+                    forbidden: forbidden.clone(),
+                    best: child,
+                });
+            }
+            // The next child keeps this row where it is, so its exclusions no longer matter.
+            forbidden.retain(|&(r2, _)| r2 != r);
+            fixed[r] = true;
+        }
+        out.push(best);
+    }
+    out
 }
