@@ -7,7 +7,8 @@
 //!
 //! `--dump` writes the dense matrices (`dense50_s<seed>.f64`, row-major little-endian `f64`)
 //! and our 25 costs for each (`dense50_s<seed>.costs`, one per line), so another
-//! implementation can be timed on identical inputs and checked against the same answers.
+//! implementation can be timed on identical inputs and checked against the same answers; and
+//! both lists in full (`dense50_s<seed>.k25`, `tracker39_s<seed>.k4`), to compare builds.
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -29,6 +30,11 @@ fn main() {
                 .map(|a| format!("{:.17e}\n", a.cost))
                 .collect();
             std::fs::write(format!("{dir}/dense50_s{s}.costs"), costs).expect("write costs");
+            write_list(&format!("{dir}/dense50_s{s}.k25"), &murty_k_best(m, 25));
+            write_list(
+                &format!("{dir}/tracker39_s{s}.k4"),
+                &k_best(&gen::tracker_frame(39, 39, s), 4),
+            );
         }
         return;
     }
@@ -68,6 +74,15 @@ fn per_call(inputs: &[CostMatrix], reps: usize, f: impl Fn(&CostMatrix)) -> Vec<
         }
     }
     t
+}
+
+/// One assignment a line: its cost (bits in hex, then decimal) and its columns.
+fn write_list(path: &str, list: &[trellis_tracker::assign::Assignment]) {
+    let text: String = list
+        .iter()
+        .map(|a| format!("{:016x} {:.17e} {:?}\n", a.cost.to_bits(), a.cost, a.row_to_col))
+        .collect();
+    std::fs::write(path, text).expect("write list");
 }
 
 /// Median and quartiles of all calls, then the median per input (`t` interleaves `inputs`).

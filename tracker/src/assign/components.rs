@@ -13,10 +13,9 @@
 
 use std::cmp::Ordering;
 
-use super::lap::LapWorkspace;
 use super::matrix::{Assignment, CostMatrix};
 use super::merge::k_best_combinations_with;
-use super::murty::{murty_k_best, murty_k_best_in};
+use super::murty::{murty_k_best, murty_k_best_in, MurtyWorkspace};
 
 /// A connected component of the bipartite graph of finite entries.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -95,7 +94,7 @@ pub fn k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
         return Vec::new();
     }
     let mut lists: Vec<Vec<Assignment>> = Vec::with_capacity(comps.len());
-    let mut ws = LapWorkspace::new();
+    let mut ws = MurtyWorkspace::default();
     for comp in &comps {
         let sub = comp.submatrix(costs);
         // Most components are a marker or two with a few choices each: listing all their

@@ -119,7 +119,7 @@ impl LapWorkspace {
         }
         let data = costs.data();
         for r in 0..n {
-            let (sink, min_val) = self.shortest_path(data, r, Target::AnyFree)?;
+            let (sink, min_val) = self.shortest_path(data, r, Target::AnyFree, INF)?;
             self.update_duals(r, min_val);
             self.augment(r, sink);
         }
@@ -148,41 +148,60 @@ impl LapWorkspace {
     }
 
     fn reset(&mut self, n: usize, m: usize) {
+        self.resize(n, m);
+        self.u.fill(0.0);
+        self.v.fill(0.0);
+        self.col4row.fill(NONE);
+        self.row4col.fill(NONE);
+        self.row_active.fill(true);
+        self.col_active.fill(true);
+    }
+
+    /// Sizes the buffers for an `n × m` problem. Only a change of shape clears the scratch
+    /// ones: each search writes `shortest` and `path` before reading them, canonicalization
+    /// sets `row_locked`, and `col_seen` is stamped with a fresh epoch per search.
+    fn resize(&mut self, n: usize, m: usize) {
+        if (self.rows, self.cols) != (n, m) || self.shortest.len() != m {
+            fill(&mut self.u, n, 0.0);
+            fill(&mut self.v, m, 0.0);
+            fill(&mut self.col4row, n, NONE);
+            fill(&mut self.row4col, m, NONE);
+            fill(&mut self.row_active, n, true);
+            fill(&mut self.col_active, m, true);
+            fill(&mut self.shortest, m, INF);
+            fill(&mut self.path, m, NONE);
+            fill(&mut self.row_locked, n, false);
+            fill(&mut self.col_parent, m, NONE);
+            fill(&mut self.col_seen, m, 0);
+            self.epoch = 0;
+        }
         self.rows = n;
         self.cols = m;
-        fill(&mut self.u, n, 0.0);
-        fill(&mut self.v, m, 0.0);
-        fill(&mut self.col4row, n, NONE);
-        fill(&mut self.row4col, m, NONE);
-        fill(&mut self.row_active, n, true);
-        fill(&mut self.col_active, m, true);
-        fill(&mut self.shortest, m, INF);
-        fill(&mut self.path, m, NONE);
-        fill(&mut self.row_locked, n, false);
-        fill(&mut self.col_parent, m, NONE);
-        fill(&mut self.col_seen, m, 0);
-        self.epoch = 0;
     }
 
     /// Loads a solved problem (duals and assignment) as the start of a subproblem in which the
     /// rows flagged in `fixed_rows`, and their columns, no longer take part.
     pub(crate) fn load(&mut self, u: &[f64], v: &[f64], row_to_col: &[usize], fixed_rows: &[bool]) {
         let (n, m) = (row_to_col.len(), v.len());
-        self.reset(n, m);
+        self.resize(n, m);
         self.u.copy_from_slice(u);
         self.v.copy_from_slice(v);
         self.col4row.copy_from_slice(row_to_col);
-        for (r, &c) in row_to_col.iter().enumerate() {
+        self.row4col.fill(NONE);
+        self.col_active.fill(true);
+        for (r, (&c, &fixed)) in row_to_col.iter().zip(fixed_rows).enumerate() {
             self.row4col[c] = r;
-            if fixed_rows[r] {
-                self.row_active[r] = false;
+            self.row_active[r] = !fixed;
+            if fixed {
                 self.col_active[c] = false;
             }
         }
     }
 
     /// Takes row `t`'s column `c0` away and finds the new optimum of the subproblem, whose
-    /// matrix `data` must already forbid `(t, c0)`; `false` if it is infeasible.
+    /// matrix `data` must already forbid `(t, c0)`; `false` if it is infeasible or would cost
+    /// more than `limit` above the current optimum (the search then stops as soon as it knows,
+    /// which is what makes hopeless Murty children cheap).
     ///
     /// Think of the rectangular problem as the square one with `m − n` dummy rows that cost
     /// zero everywhere, each holding one unassigned column (and `v = 0` there, so the dummies'
@@ -192,11 +211,11 @@ impl LapWorkspace {
     /// to any column `j` at reduced cost `−v_j`. All dummies are alike, so they are one "hub"
     /// node, expanded once. Without the hub the search would miss improvements such as another
     /// row moving into the freed `c0` while `t` takes an unassigned column.
-    pub(crate) fn reaugment(&mut self, data: &[f64], t: usize) -> bool {
+    pub(crate) fn reaugment(&mut self, data: &[f64], t: usize, limit: f64) -> bool {
         let c0 = self.col4row[t];
         self.col4row[t] = NONE;
         self.row4col[c0] = NONE;
-        let Some((sink, min_val)) = self.shortest_path(data, t, Target::Column(c0)) else {
+        let Some((sink, min_val)) = self.shortest_path(data, t, Target::Column(c0), limit) else {
             return false;
         };
         self.update_duals(t, min_val);
@@ -206,9 +225,10 @@ impl LapWorkspace {
     }
 
     /// Dijkstra over reduced costs from row `start` (unassigned) to `target`; returns the
-    /// column reached and its distance, or `None` when no such path exists. On return,
-    /// `shortest` and `path` hold the final distance and predecessor of every scanned column.
-    fn shortest_path(&mut self, data: &[f64], start: usize, target: Target) -> Option<(usize, f64)> {
+    /// column reached and its distance, or `None` when no such path exists or it is longer
+    /// than `limit`. On return, `shortest` and `path` hold the final distance and predecessor
+    /// of every scanned column.
+    fn shortest_path(&mut self, data: &[f64], start: usize, target: Target, limit: f64) -> Option<(usize, f64)> {
         let m = self.cols;
         self.frontier.reset(&self.col_active, &self.v);
         self.scanned_rows.clear();
@@ -232,7 +252,7 @@ impl LapWorkspace {
                 Scan::Hub => self.frontier.relax_and_select(HUB, |_, neg_v| min_val + neg_v, prefer),
                 Scan::Nothing => self.frontier.relax_and_select(NONE, |_, _| INF, prefer),
             };
-            if best == NONE {
+            if best == NONE || lowest > limit {
                 return None;
             }
             if let Scan::Row(i) = scan {
@@ -325,6 +345,10 @@ impl LapWorkspace {
     /// avoids the rows already settled. A search finds such a path or proves there is none.
     /// The duals do not change, so the tight edges are listed once up front.
     pub(crate) fn canonicalize(&mut self, data: &[f64], tol: f64, source: TightEdges) {
+        if !self.has_spare_tight_edge(data, tol) {
+            // Every row's only tight edge is its own: nothing can move.
+            return;
+        }
         self.list_tight_edges(data, tol, source);
         for r in 0..self.rows {
             self.row_locked[r] = !self.row_active[r];
@@ -346,6 +370,29 @@ impl LapWorkspace {
             }
             self.row_locked[r] = true;
         }
+    }
+
+    /// Whether some active row has a tight edge to an active column other than its own (the
+    /// test of [`Self::list_tight_edges`], as a branch-free minimum over the row).
+    fn has_spare_tight_edge(&self, data: &[f64], tol: f64) -> bool {
+        let m = self.cols;
+        let (v, col_active) = (&self.v[..m], &self.col_active[..m]);
+        for r in 0..self.rows {
+            if !self.row_active[r] {
+                continue;
+            }
+            let (row, u, own) = (&data[r * m..(r + 1) * m], self.u[r], self.col4row[r]);
+            let mut lowest = INF;
+            for (k, ((&c, &vk), &active)) in row.iter().zip(v).zip(col_active).enumerate() {
+                let x = c - u - vk;
+                let x = if active && k != own { x } else { INF };
+                lowest = if x < lowest { x } else { lowest };
+            }
+            if lowest <= tol {
+                return true;
+            }
+        }
+        false
     }
 
     /// Lists the tight edges between active rows and columns in `tight` (rows, then the hub

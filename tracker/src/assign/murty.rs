@@ -26,7 +26,7 @@
 //! `1e-10` of the largest finite entry count as tied; exactly representable sums (integer
 //! costs, say) are ranked exactly.
 
-use std::cmp::{Ordering, Reverse};
+use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use super::lap::{LapWorkspace, RowLists, TightEdges};
@@ -37,143 +37,173 @@ use super::matrix::{tie_tolerance, Assignment, CostMatrix};
 /// (fewer when fewer exist; none when the problem is infeasible or `rows > cols`), up to the
 /// tie tolerance described in the module documentation. Panics on NaN or −∞ entries.
 pub fn murty_k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
-    murty_k_best_in(costs, k, &mut LapWorkspace::new())
+    murty_k_best_in(costs, k, &mut MurtyWorkspace::default())
 }
 
-/// [`murty_k_best`] with the caller's solver buffers (for many small problems in a row).
-pub(crate) fn murty_k_best_in(costs: &CostMatrix, k: usize, ws: &mut LapWorkspace) -> Vec<Assignment> {
+/// The buffers of [`murty_k_best`], kept by callers that rank many small matrices in a row.
+#[derive(Default)]
+pub(crate) struct MurtyWorkspace {
+    lap: LapWorkspace,
+    /// The matrix with the current subproblem's forbidden pairs set to infinity.
+    work: Vec<f64>,
+    finite: RowLists,
+    nodes: Vec<Node>,
+    /// Per stored node, in node order: its assignment and duals (`n`, `n` and `m` entries),
+    /// which rows it fixes (`n`), and its forbidden pairs (`Node::forbidden` long).
+    sol_cols: Vec<usize>,
+    sol_u: Vec<f64>,
+    sol_v: Vec<f64>,
+    fixed: Vec<bool>,
+    forbidden: Vec<(usize, usize)>,
+    expanded: Vec<Expanded>,
+    /// The partition orders of the expanded nodes, concatenated.
+    orders: Vec<usize>,
+    queue: Vec<Entry>,
+    /// The costs of the `k` cheapest nodes stored so far (a max-heap).
+    cheapest: BinaryHeap<TotalF64>,
+    // Scratch for one expansion or child.
+    active: Vec<bool>,
+    ranked: Vec<(f64, usize)>,
+    child_fixed: Vec<bool>,
+    child_forbidden: Vec<(usize, usize)>,
+}
+
+/// [`murty_k_best`] with the caller's buffers.
+pub(crate) fn murty_k_best_in(costs: &CostMatrix, k: usize, ws: &mut MurtyWorkspace) -> Vec<Assignment> {
     if k == 0 {
         return Vec::new();
     }
-    let Some(cost) = ws.solve(costs) else {
+    let Some(cost) = ws.lap.solve(costs) else {
         return Vec::new();
     };
-    let scale = costs.check_entries();
-    let tol = tie_tolerance(scale);
-    let root = Node {
-        cost,
-        row_to_col: ws.row_to_col().to_vec(),
-        u: ws.row_duals().to_vec(),
-        v: ws.col_duals().to_vec(),
-        fixed: vec![false; costs.rows()],
-        forbidden: Vec::new(),
-    };
+    let tol = tie_tolerance(costs.check_entries());
+    ws.start(costs);
     let mut murty = Murty {
         costs,
-        finite: RowLists::finite_entries(costs),
-        work: costs.data().to_vec(),
-        ws,
+        n: costs.rows(),
+        m: costs.cols(),
+        k,
         tol,
         // Bounds are lowered by this much so rounding never puts them above the true cost.
         margin: (costs.rows() as f64 + 1.0) * tol,
-        expanded: Vec::new(),
-        queue: BinaryHeap::new(),
         next_seq: 0,
+        ws,
     };
-    murty.queue.push(Reverse(Queued {
-        key: root.cost,
-        entry: Entry::Solved(Box::new(root)),
-    }));
-    murty.run(k)
+    let root = murty.store(cost);
+    murty.push(Entry {
+        key: cost,
+        kind: Kind::Solved(root),
+    });
+    murty.run()
 }
 
-/// A subproblem with its best assignment and the duals that certify it.
+/// A solved subproblem; its assignment, duals and fixed rows are in the workspace's arrays.
 struct Node {
     cost: f64,
-    row_to_col: Vec<usize>,
-    u: Vec<f64>,
-    v: Vec<f64>,
-    /// Rows held at their column in `row_to_col`.
-    fixed: Vec<bool>,
-    /// Pairs (row, column) excluded, for rows not fixed.
-    forbidden: Vec<(usize, usize)>,
+    /// Its forbidden pairs: `forbidden[start..start + len]`.
+    forbidden: (usize, usize),
 }
 
 /// A reported node, kept as the parent of its children.
 struct Expanded {
-    node: Node,
-    /// The free rows in partition order: child `pos` fixes `order[..pos]` and forbids
-    /// `order[pos]`'s column.
-    order: Vec<usize>,
+    node: usize,
+    /// The free rows in partition order, `orders[start..start + len]`: child `pos` fixes
+    /// `order[..pos]` and forbids `order[pos]`'s column.
+    order: (usize, usize),
 }
 
-enum Entry {
+#[derive(Clone, Copy)]
+enum Kind {
     /// A child not solved yet; its key is a lower bound of its cost.
-    Pending { seq: u64, parent: usize, pos: usize },
-    /// A solved subproblem; its key is its cost.
-    Solved(Box<Node>),
+    Pending { seq: usize, parent: usize, pos: usize },
+    /// A solved subproblem (node index); its key is its cost.
+    Solved(usize),
 }
 
-struct Queued {
+#[derive(Clone, Copy)]
+struct Entry {
     key: f64,
-    entry: Entry,
+    kind: Kind,
 }
 
-impl Ord for Queued {
-    /// Smaller key first; at equal keys a pending child comes before solved ones (its optimum
-    /// may equal the key and be lexicographically smaller), solved ones by `row_to_col`.
-    fn cmp(&self, other: &Self) -> Ordering {
-        self.key
-            .total_cmp(&other.key)
-            .then_with(|| match (&self.entry, &other.entry) {
-                (Entry::Pending { seq: a, .. }, Entry::Pending { seq: b, .. }) => a.cmp(b),
-                (Entry::Pending { .. }, Entry::Solved(_)) => Ordering::Less,
-                (Entry::Solved(_), Entry::Pending { .. }) => Ordering::Greater,
-                (Entry::Solved(a), Entry::Solved(b)) => a.row_to_col.cmp(&b.row_to_col),
-            })
-    }
-}
+/// An `f64` ordered by `total_cmp`.
+#[derive(Clone, Copy, PartialEq)]
+struct TotalF64(f64);
 
-impl PartialOrd for Queued {
+impl Eq for TotalF64 {}
+
+impl PartialOrd for TotalF64 {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }
 }
 
-impl PartialEq for Queued {
-    fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
+impl Ord for TotalF64 {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.0.total_cmp(&other.0)
     }
 }
 
-impl Eq for Queued {}
+impl MurtyWorkspace {
+    /// Empties the buffers for a run on `costs`, whose solution is in `lap`.
+    fn start(&mut self, costs: &CostMatrix) {
+        self.work.clear();
+        self.work.extend_from_slice(costs.data());
+        self.finite = RowLists::finite_entries(costs);
+        self.nodes.clear();
+        self.sol_cols.clear();
+        self.sol_u.clear();
+        self.sol_v.clear();
+        self.fixed.clear();
+        self.forbidden.clear();
+        self.expanded.clear();
+        self.orders.clear();
+        self.queue.clear();
+        self.cheapest.clear();
+        self.child_fixed.clear();
+        self.child_fixed.resize(costs.rows(), false);
+        self.child_forbidden.clear();
+    }
+}
 
 struct Murty<'a> {
-    ws: &'a mut LapWorkspace,
+    ws: &'a mut MurtyWorkspace,
     costs: &'a CostMatrix,
-    /// The finite entries of `costs`, row by row.
-    finite: RowLists,
-    /// `costs` with the current subproblem's forbidden pairs set to infinity (restored after).
-    work: Vec<f64>,
+    n: usize,
+    m: usize,
+    k: usize,
     tol: f64,
     margin: f64,
-    expanded: Vec<Expanded>,
-    queue: BinaryHeap<Reverse<Queued>>,
-    next_seq: u64,
+    next_seq: usize,
 }
 
 impl Murty<'_> {
-    fn run(&mut self, k: usize) -> Vec<Assignment> {
-        let mut out = Vec::with_capacity(k);
-        while let Some(Reverse(item)) = self.queue.pop() {
-            match item.entry {
-                Entry::Pending { parent, pos, .. } => {
-                    if let Some(node) = self.solve_child(parent, pos) {
-                        self.queue.push(Reverse(Queued {
-                            key: node.cost,
-                            entry: Entry::Solved(Box::new(node)),
-                        }));
+    fn run(&mut self) -> Vec<Assignment> {
+        let mut out = Vec::with_capacity(self.k);
+        while let Some(item) = self.pop() {
+            match item.kind {
+                Kind::Pending { parent, pos, .. } => {
+                    // A child dearer than the k-th cheapest node found cannot be reported.
+                    let worst = self.worst_needed();
+                    if item.key > worst {
+                        continue;
+                    }
+                    if let Some(node) = self.solve_child(parent, pos, worst) {
+                        self.push(Entry {
+                            key: self.ws.nodes[node].cost,
+                            kind: Kind::Solved(node),
+                        });
                     }
                 }
-                Entry::Solved(node) => {
+                Kind::Solved(node) => {
                     out.push(Assignment {
-                        row_to_col: node.row_to_col.clone(),
-                        cost: node.cost,
+                        row_to_col: self.cols(node).to_vec(),
+                        cost: self.ws.nodes[node].cost,
                     });
-                    if out.len() == k {
+                    if out.len() == self.k {
                         break;
                     }
-                    self.expand(*node);
+                    self.expand(node);
                 }
             }
         }
@@ -183,86 +213,216 @@ impl Murty<'_> {
         out
     }
 
-    /// Smallest reduced cost of row `r` over the active columns other than its own: how much
-    /// forbidding its column must at least cost.
-    fn slack(&self, node: &Node, r: usize, active: &[bool]) -> f64 {
-        let m = self.costs.cols();
-        let own = node.row_to_col[r];
-        let row = &self.work[r * m..(r + 1) * m];
-        let mut best = f64::INFINITY;
-        for &j in self.finite.row(r) {
-            if active[j] && j != own {
-                best = best.min(row[j] - node.u[r] - node.v[j]);
-            }
+    /// The cost of the k-th cheapest node stored so far (infinite while fewer than `k`): the
+    /// output is among the nodes at most this dear, so nothing dearer needs solving.
+    fn worst_needed(&self) -> f64 {
+        if self.ws.cheapest.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.ws.cheapest.peek().map_or(f64::INFINITY, |c| c.0)
         }
-        best
+    }
+
+    fn cols(&self, node: usize) -> &[usize] {
+        &self.ws.sol_cols[node * self.n..(node + 1) * self.n]
+    }
+
+    /// Stores the solution in `lap` as a new node of cost `cost`, fixing the rows flagged in
+    /// `child_fixed` and forbidding `child_forbidden`.
+    fn store(&mut self, cost: f64) -> usize {
+        let ws = &mut *self.ws;
+        let id = ws.nodes.len();
+        ws.sol_cols.extend_from_slice(ws.lap.row_to_col());
+        ws.sol_u.extend_from_slice(ws.lap.row_duals());
+        ws.sol_v.extend_from_slice(ws.lap.col_duals());
+        ws.fixed.extend_from_slice(&ws.child_fixed);
+        let start = ws.forbidden.len();
+        ws.forbidden.extend_from_slice(&ws.child_forbidden);
+        ws.nodes.push(Node {
+            cost,
+            forbidden: (start, ws.child_forbidden.len()),
+        });
+        ws.cheapest.push(TotalF64(cost));
+        if ws.cheapest.len() > self.k {
+            ws.cheapest.pop();
+        }
+        id
     }
 
     /// Queues the children partitioning `node`'s subproblem minus its own assignment.
-    fn expand(&mut self, node: Node) {
-        let (n, m) = (self.costs.rows(), self.costs.cols());
-        forbid(&mut self.work, m, &node.forbidden);
-        let mut active = vec![true; m];
-        for r in 0..n {
-            if node.fixed[r] {
-                active[node.row_to_col[r]] = false;
-            }
+    fn expand(&mut self, node: usize) {
+        let (n, m) = (self.n, self.m);
+        let ws = &mut *self.ws;
+        let (fs, fl) = ws.nodes[node].forbidden;
+        forbid(&mut ws.work, m, &ws.forbidden[fs..fs + fl]);
+        let cols = &ws.sol_cols[node * n..(node + 1) * n];
+        let fixed = &ws.fixed[node * n..(node + 1) * n];
+        let (u, v) = (&ws.sol_u[node * n..(node + 1) * n], &ws.sol_v[node * m..(node + 1) * m]);
+        ws.active.clear();
+        ws.active.resize(m, true);
+        for r in (0..n).filter(|&r| fixed[r]) {
+            ws.active[cols[r]] = false;
         }
-        let mut ranked: Vec<(f64, usize)> = (0..n)
-            .filter(|&r| !node.fixed[r])
-            .map(|r| (self.slack(&node, r, &active), r))
-            .collect();
-        ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let order: Vec<usize> = ranked.into_iter().map(|(_, r)| r).collect();
-        let parent = self.expanded.len();
-        for (pos, &t) in order.iter().enumerate() {
-            let slack = self.slack(&node, t, &active);
-            if slack < f64::INFINITY {
+        ws.ranked.clear();
+        for r in (0..n).filter(|&r| !fixed[r]) {
+            let s = slack(&ws.work[r * m..(r + 1) * m], u[r], v, &ws.active, cols[r]);
+            ws.ranked.push((s, r));
+        }
+        ws.ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let parent = ws.expanded.len();
+        let start = ws.orders.len();
+        ws.orders.extend(ws.ranked.iter().map(|&(_, r)| r));
+        ws.expanded.push(Expanded {
+            node,
+            order: (start, ws.ranked.len()),
+        });
+        let cost = ws.nodes[node].cost;
+        for pos in 0..ws.ranked.len() {
+            let (full, t) = ws.ranked[pos];
+            // The slack over the columns still active: the same unless its best column went.
+            let s = if pos == 0 || full == f64::INFINITY {
+                full
+            } else {
+                slack(&ws.work[t * m..(t + 1) * m], u[t], v, &ws.active, cols[t])
+            };
+            if s < f64::INFINITY {
                 let seq = self.next_seq;
                 self.next_seq += 1;
-                let key = node.cost + slack.max(0.0) - self.margin;
-                self.queue.push(Reverse(Queued {
-                    key,
-                    entry: Entry::Pending { seq, parent, pos },
-                }));
+                let key = cost + s.max(0.0) - self.margin;
+                push(
+                    &mut ws.queue,
+                    &ws.sol_cols,
+                    n,
+                    Entry {
+                        key,
+                        kind: Kind::Pending { seq, parent, pos },
+                    },
+                );
             }
-            active[node.row_to_col[t]] = false;
+            ws.active[cols[t]] = false;
         }
-        restore(&mut self.work, self.costs, &node.forbidden);
-        self.expanded.push(Expanded { node, order });
+        restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
     }
 
-    /// Solves child `pos` of expanded node `parent`, starting from the parent's solution.
-    fn solve_child(&mut self, parent: usize, pos: usize) -> Option<Node> {
-        let Expanded { node: p, order } = &self.expanded[parent];
+    /// Solves child `pos` of expanded node `parent`, starting from the parent's solution;
+    /// `None` when it is infeasible or dearer than `worst`.
+    fn solve_child(&mut self, parent: usize, pos: usize, worst: f64) -> Option<usize> {
+        let (n, m) = (self.n, self.m);
+        let ws = &mut *self.ws;
+        let Expanded {
+            node: p,
+            order: (os, _),
+        } = ws.expanded[parent];
+        let order = &ws.orders[os..os + pos + 1];
         let t = order[pos];
-        let mut fixed = p.fixed.clone();
+        let cols = &ws.sol_cols[p * n..(p + 1) * n];
+        ws.child_fixed.copy_from_slice(&ws.fixed[p * n..(p + 1) * n]);
         for &r in &order[..pos] {
-            fixed[r] = true;
+            ws.child_fixed[r] = true;
         }
-        let mut forbidden: Vec<(usize, usize)> = p.forbidden.iter().copied().filter(|&(r, _)| !fixed[r]).collect();
-        forbidden.push((t, p.row_to_col[t]));
-        self.ws.load(&p.u, &p.v, &p.row_to_col, &fixed);
-        forbid(&mut self.work, self.costs.cols(), &forbidden);
-        let feasible = self.ws.reaugment(&self.work, t);
+        let (fs, fl) = ws.nodes[p].forbidden;
+        ws.child_forbidden.clear();
+        let inherited = ws.forbidden[fs..fs + fl].iter().filter(|&&(r, _)| !ws.child_fixed[r]);
+        ws.child_forbidden.extend(inherited);
+        ws.child_forbidden.push((t, cols[t]));
+        ws.lap.load(
+            &ws.sol_u[p * n..(p + 1) * n],
+            &ws.sol_v[p * m..(p + 1) * m],
+            cols,
+            &ws.child_fixed,
+        );
+        forbid(&mut ws.work, m, &ws.child_forbidden);
+        // How much dearer than its parent the child may be and still matter.
+        let limit = worst - ws.nodes[p].cost + self.margin;
+        let feasible = ws.lap.reaugment(&ws.work, t, limit);
         if feasible {
-            self.ws
-                .canonicalize(&self.work, self.tol, TightEdges::Among(&self.finite));
+            ws.lap.canonicalize(&ws.work, self.tol, TightEdges::Among(&ws.finite));
         }
-        restore(&mut self.work, self.costs, &forbidden);
+        restore(&mut ws.work, self.costs, &ws.child_forbidden);
         if !feasible {
             return None;
         }
-        let row_to_col = self.ws.row_to_col().to_vec();
-        Some(Node {
-            cost: self.costs.assignment_cost(&row_to_col),
-            row_to_col,
-            u: self.ws.row_duals().to_vec(),
-            v: self.ws.col_duals().to_vec(),
-            fixed,
-            forbidden,
-        })
+        let cost = self.costs.assignment_cost(ws.lap.row_to_col());
+        if cost > worst {
+            return None;
+        }
+        Some(self.store(cost))
     }
+
+    fn push(&mut self, e: Entry) {
+        push(&mut self.ws.queue, &self.ws.sol_cols, self.n, e);
+    }
+
+    /// Removes and returns the first entry of the queue.
+    fn pop(&mut self) -> Option<Entry> {
+        let ws = &mut *self.ws;
+        let q = &mut ws.queue;
+        let last = q.pop()?;
+        if q.is_empty() {
+            return Some(last);
+        }
+        let top = std::mem::replace(&mut q[0], last);
+        let (mut i, len) = (0, q.len());
+        loop {
+            let (l, r) = (2 * i + 1, 2 * i + 2);
+            let mut c = l;
+            if l >= len {
+                break;
+            }
+            if r < len && before(&q[r], &q[l], &ws.sol_cols, self.n) {
+                c = r;
+            }
+            if !before(&q[c], &q[i], &ws.sol_cols, self.n) {
+                break;
+            }
+            q.swap(i, c);
+            i = c;
+        }
+        Some(top)
+    }
+}
+
+/// Queue order: smaller key first; at equal keys a pending child comes before solved nodes
+/// (its optimum may equal the key and be lexicographically smaller), solved ones by
+/// `row_to_col`. A strict total order, so the pops do not depend on how the heap is built.
+fn before(a: &Entry, b: &Entry, sol_cols: &[usize], n: usize) -> bool {
+    match a.key.total_cmp(&b.key) {
+        Ordering::Less => true,
+        Ordering::Greater => false,
+        Ordering::Equal => match (a.kind, b.kind) {
+            (Kind::Pending { seq: x, .. }, Kind::Pending { seq: y, .. }) => x < y,
+            (Kind::Pending { .. }, Kind::Solved(_)) => true,
+            (Kind::Solved(_), Kind::Pending { .. }) => false,
+            (Kind::Solved(x), Kind::Solved(y)) => sol_cols[x * n..(x + 1) * n] < sol_cols[y * n..(y + 1) * n],
+        },
+    }
+}
+
+/// Adds `e` to the binary heap `q` (ordered by [`before`]).
+fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, e: Entry) {
+    q.push(e);
+    let mut i = q.len() - 1;
+    while i > 0 {
+        let parent = (i - 1) / 2;
+        if !before(&q[i], &q[parent], sol_cols, n) {
+            break;
+        }
+        q.swap(i, parent);
+        i = parent;
+    }
+}
+
+/// Smallest reduced cost `row[j] − u − v[j]` over the active columns other than `own`: how
+/// much forbidding `own` must at least cost.
+fn slack(row: &[f64], u: f64, v: &[f64], active: &[bool], own: usize) -> f64 {
+    let mut best = f64::INFINITY;
+    for (j, ((&c, &vj), &on)) in row.iter().zip(v).zip(active).enumerate() {
+        let x = c - u - vj;
+        if on && j != own && x < best {
+            best = x;
+        }
+    }
+    best
 }
 
 /// Sets the `pairs` of `work` (a copy of the cost matrix with `cols` columns) to infinity.
