@@ -23,6 +23,7 @@
 //!
 //! [`LapWorkspace`] keeps every buffer between calls, so repeated solves do not allocate.
 
+use super::kernels;
 use super::matrix::{tie_tolerance, Assignment, CostMatrix};
 
 /// "No row" / "no column".
@@ -97,6 +98,14 @@ pub struct LapWorkspace {
     row_locked: Vec<bool>,
     /// Tight edges listed by the canonicalization pass, per row and (last) for the hub.
     tight: RowLists,
+    /// Whether the last re-augmentation shifted every dual (see `normalize`).
+    shifted: bool,
+    /// Per row, the search that last scanned it (`search` is the current one).
+    row_stamp: Vec<u32>,
+    search: u32,
+    /// Depth-first search state of the cycle test: colour per node, and a stack.
+    colour: Vec<u8>,
+    stack: Vec<(usize, usize)>,
     col_seen: Vec<u32>,
     col_parent: Vec<usize>,
     epoch: u32,
@@ -174,6 +183,8 @@ impl LapWorkspace {
             fill(&mut self.col_parent, m, NONE);
             fill(&mut self.col_seen, m, 0);
             self.epoch = 0;
+            fill(&mut self.row_stamp, n, 0);
+            self.search = 0;
         }
         self.rows = n;
         self.cols = m;
@@ -220,7 +231,7 @@ impl LapWorkspace {
         };
         self.update_duals(t, min_val);
         self.augment(t, sink);
-        self.normalize();
+        self.shifted = self.normalize();
         true
     }
 
@@ -234,34 +245,38 @@ impl LapWorkspace {
         self.scanned_rows.clear();
         self.scanned_cols.clear();
         self.hub_entry = NONE;
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            self.row_stamp.iter_mut().for_each(|s| *s = 0);
+            self.search = 1;
+        }
         let mut min_val = 0.0;
         let mut scan = Scan::Row(start);
         loop {
-            let row4col = &self.row4col;
-            let prefer = |j: usize| match target {
-                Target::AnyFree => row4col[j] == NONE,
-                Target::Column(c0) => j == c0,
-            };
-            let (lowest, best) = match scan {
-                Scan::Row(i) => {
-                    let base = min_val - self.u[i];
-                    let row = &data[i * m..(i + 1) * m];
-                    self.frontier
-                        .relax_and_select(i, |j, neg_v| base + row[j] + neg_v, prefer)
-                }
-                Scan::Hub => self.frontier.relax_and_select(HUB, |_, neg_v| min_val + neg_v, prefer),
-                Scan::Nothing => self.frontier.relax_and_select(NONE, |_, _| INF, prefer),
+            let (lowest, mut best) = match scan {
+                Scan::Row(i) => self
+                    .frontier
+                    .relax_and_select(i, min_val - self.u[i], Some(&data[i * m..(i + 1) * m])),
+                Scan::Hub => self.frontier.relax_and_select(HUB, min_val, None),
+                Scan::Nothing => self.frontier.select(),
             };
             if best == NONE || lowest > limit {
                 return None;
             }
+            // Among equals, the column that ends the search.
+            if let Target::Column(c0) = target {
+                if self.frontier.dist[c0] == lowest {
+                    best = c0;
+                }
+            }
             if let Scan::Row(i) = scan {
                 self.scanned_rows.push(i);
+                self.row_stamp[i] = self.search;
             }
             min_val = lowest;
-            let (j, pred) = self.frontier.swap_remove(best);
+            let j = best;
             self.shortest[j] = lowest;
-            self.path[j] = pred;
+            self.path[j] = self.frontier.take(j);
             self.scanned_cols.push(j);
             let owner = self.row4col[j];
             scan = match target {
@@ -313,9 +328,10 @@ impl LapWorkspace {
         }
     }
 
-    /// Shifts the duals (which leaves every reduced cost unchanged) so that the unassigned
-    /// columns, which a re-augmentation leaves with one common dual, have `v = 0` again.
-    fn normalize(&mut self) {
+    /// Shifts the duals (which leaves every reduced cost unchanged, up to rounding) so that the
+    /// unassigned columns, which a re-augmentation leaves with one common dual, have `v = 0`
+    /// again. Returns whether it shifted.
+    fn normalize(&mut self) -> bool {
         let mut top = f64::NEG_INFINITY;
         for j in 0..self.cols {
             if self.col_active[j] && self.row4col[j] == NONE {
@@ -323,7 +339,7 @@ impl LapWorkspace {
             }
         }
         if top == f64::NEG_INFINITY {
-            return;
+            return false;
         }
         if top != 0.0 {
             self.v.iter_mut().for_each(|x| *x -= top);
@@ -334,6 +350,7 @@ impl LapWorkspace {
                 self.v[j] = 0.0;
             }
         }
+        top != 0.0
     }
 
     /// Turns the optimal assignment into the lexicographically smallest optimal one.
@@ -345,11 +362,70 @@ impl LapWorkspace {
     /// avoids the rows already settled. A search finds such a path or proves there is none.
     /// The duals do not change, so the tight edges are listed once up front.
     pub(crate) fn canonicalize(&mut self, data: &[f64], tol: f64, source: TightEdges) {
-        if !self.has_spare_tight_edge(data, tol) {
-            // Every row's only tight edge is its own: nothing can move.
+        self.list_tight_edges(data, tol, source);
+        self.settle();
+    }
+
+    /// [`Self::canonicalize`] after a [`Self::reaugment`], given the tight edges `before` of the
+    /// solution it started from (as [`Self::tight_rows`] returned them then). A row the search
+    /// did not scan kept its dual, and the scanned columns' duals only fell, so none of its
+    /// reduced costs fell: its tight edges are among its old ones and only those are checked.
+    /// Scanned rows are searched in full, and all of them when `normalize` shifted the duals
+    /// (which rounds every reduced cost anew).
+    pub(crate) fn canonicalize_after_reaugment(
+        &mut self,
+        data: &[f64],
+        tol: f64,
+        source: TightEdges,
+        before: RowListsRef,
+    ) {
+        if self.shifted {
+            self.list_tight_edges(data, tol, source);
+        } else {
+            let m = self.cols;
+            let (u, v, col_active) = (&self.u, &self.v, &self.col_active);
+            let out = &mut self.tight;
+            out.start.clear();
+            out.cols.clear();
+            for r in 0..self.rows {
+                out.start.push(out.cols.len());
+                if !self.row_active[r] {
+                    continue;
+                }
+                let (row, u) = (&data[r * m..(r + 1) * m], u[r]);
+                if self.row_stamp[r] == self.search {
+                    push_tight(out, row, u, v, col_active, tol, source, r);
+                } else {
+                    let old = &before.cols[before.start[r]..before.start[r + 1]];
+                    out.cols.extend(
+                        old.iter()
+                            .copied()
+                            .filter(|&k| row[k] - u - v[k] <= tol && col_active[k]),
+                    );
+                }
+            }
+            push_hub(out, v, col_active, tol);
+        }
+        self.settle();
+    }
+
+    /// The tight edges of each row of the last solution, own column included (valid after
+    /// [`Self::canonicalize`] or [`Self::canonicalize_after_reaugment`]).
+    pub(crate) fn tight_rows(&self) -> RowListsRef<'_> {
+        RowListsRef {
+            start: &self.tight.start[..=self.rows],
+            cols: &self.tight.cols,
+        }
+    }
+
+    /// The search of [`Self::canonicalize`] over the listed tight edges. A move needs an
+    /// alternating cycle of tight edges, which in the directed graph "row → holder of a tight
+    /// column" is a cycle; without one (the rule unless costs tie) nothing can move, and one
+    /// depth-first pass proves it instead of a search per tight edge.
+    fn settle(&mut self) {
+        if !self.has_tight_cycle() {
             return;
         }
-        self.list_tight_edges(data, tol, source);
         for r in 0..self.rows {
             self.row_locked[r] = !self.row_active[r];
         }
@@ -372,24 +448,52 @@ impl LapWorkspace {
         }
     }
 
-    /// Whether some active row has a tight edge to an active column other than its own (the
-    /// test of [`Self::list_tight_edges`], as a branch-free minimum over the row).
-    fn has_spare_tight_edge(&self, data: &[f64], tol: f64) -> bool {
-        let m = self.cols;
-        let (v, col_active) = (&self.v[..m], &self.col_active[..m]);
-        for r in 0..self.rows {
-            if !self.row_active[r] {
+    /// Whether the graph on rows and the hub (node `rows`), with an arc from each row to the
+    /// holder of each of its other tight columns (the hub for an unassigned one) and from the
+    /// hub to the holder of each hub-tight column, has a directed cycle.
+    fn has_tight_cycle(&mut self) -> bool {
+        const NEW: u8 = 0;
+        const OPEN: u8 = 1;
+        const DONE: u8 = 2;
+        let hub = self.rows;
+        fill(&mut self.colour, hub + 1, NEW);
+        for root in 0..=hub {
+            if self.colour[root] != NEW {
                 continue;
             }
-            let (row, u, own) = (&data[r * m..(r + 1) * m], self.u[r], self.col4row[r]);
-            let mut lowest = INF;
-            for (k, ((&c, &vk), &active)) in row.iter().zip(v).zip(col_active).enumerate() {
-                let x = c - u - vk;
-                let x = if active && k != own { x } else { INF };
-                lowest = if x < lowest { x } else { lowest };
-            }
-            if lowest <= tol {
-                return true;
+            self.colour[root] = OPEN;
+            self.stack.clear();
+            self.stack.push((root, self.tight.start[root]));
+            while let Some(&mut (node, ref mut e)) = self.stack.last_mut() {
+                let end = self.tight.start[node + 1];
+                let mut next = NONE;
+                while *e < end {
+                    let j = self.tight.cols[*e];
+                    *e += 1;
+                    let holder = self.row4col[j];
+                    let target = match (node == hub, holder) {
+                        (true, NONE) => continue,
+                        (true, h) => h,
+                        (false, _) if j == self.col4row[node] => continue,
+                        (false, NONE) => hub,
+                        (false, h) => h,
+                    };
+                    match self.colour[target] {
+                        OPEN => return true,
+                        NEW => {
+                            next = target;
+                            break;
+                        }
+                        _ => {}
+                    }
+                }
+                if next == NONE {
+                    self.colour[node] = DONE;
+                    self.stack.pop();
+                } else {
+                    self.colour[next] = OPEN;
+                    self.stack.push((next, self.tight.start[next]));
+                }
             }
         }
         false
@@ -406,28 +510,10 @@ impl LapWorkspace {
         for r in 0..self.rows {
             out.start.push(out.cols.len());
             if self.row_active[r] {
-                let (row, u) = (&data[r * m..(r + 1) * m], u[r]);
-                match source {
-                    TightEdges::Dense => {
-                        for (k, (&c, &vk)) in row.iter().zip(v).enumerate() {
-                            if c - u - vk <= tol && col_active[k] {
-                                out.cols.push(k);
-                            }
-                        }
-                    }
-                    TightEdges::Among(finite) => {
-                        for &k in finite.row(r) {
-                            if row[k] - u - v[k] <= tol && col_active[k] {
-                                out.cols.push(k);
-                            }
-                        }
-                    }
-                }
+                push_tight(out, &data[r * m..(r + 1) * m], u[r], v, col_active, tol, source, r);
             }
         }
-        out.start.push(out.cols.len());
-        out.cols.extend((0..m).filter(|&k| col_active[k] && v[k] >= -tol));
-        out.start.push(out.cols.len());
+        push_hub(out, v, col_active, tol);
     }
 
     /// Moves row `r` from `cur` to the tight column `j` if `j`'s holder (a row, or a dummy when
@@ -530,6 +616,49 @@ impl RowLists {
     }
 }
 
+/// A borrowed [`RowLists`]: row `r` is `cols[start[r]..start[r + 1]]`.
+#[derive(Clone, Copy)]
+pub(crate) struct RowListsRef<'a> {
+    pub start: &'a [usize],
+    pub cols: &'a [usize],
+}
+
+/// Appends the tight edges of row `r` (entries `row`, dual `u`) to `out`.
+#[allow(clippy::too_many_arguments)]
+fn push_tight(
+    out: &mut RowLists,
+    row: &[f64],
+    u: f64,
+    v: &[f64],
+    col_active: &[bool],
+    tol: f64,
+    source: TightEdges,
+    r: usize,
+) {
+    match source {
+        TightEdges::Dense => kernels::for_each_within(row, u, v, tol, |k| {
+            if col_active[k] {
+                out.cols.push(k);
+            }
+        }),
+        TightEdges::Among(finite) => {
+            for &k in finite.row(r) {
+                if row[k] - u - v[k] <= tol && col_active[k] {
+                    out.cols.push(k);
+                }
+            }
+        }
+    }
+}
+
+/// Closes the rows of `out` and appends the hub's list: the active columns with `v` within
+/// `tol` of zero.
+fn push_hub(out: &mut RowLists, v: &[f64], col_active: &[bool], tol: f64) {
+    out.start.push(out.cols.len());
+    out.cols.extend((0..v.len()).filter(|&k| col_active[k] && v[k] >= -tol));
+    out.start.push(out.cols.len());
+}
+
 /// Which entries [`LapWorkspace::canonicalize`] tests for tightness.
 #[derive(Clone, Copy)]
 pub(crate) enum TightEdges<'a> {
@@ -539,73 +668,54 @@ pub(crate) enum TightEdges<'a> {
     Among(&'a RowLists),
 }
 
-/// The unscanned columns of a search, stored contiguously (column, tentative distance,
-/// predecessor, −v) so that the inner loop reads memory in order.
+/// The tentative distances and predecessors of a search, over all columns. Columns that
+/// take no part or are already scanned hold NaN, which every comparison rejects: the steps
+/// need no branch and no index list, and vectorize.
 #[derive(Clone, Debug, Default)]
 struct Frontier {
-    col: Vec<usize>,
     dist: Vec<f64>,
     pred: Vec<usize>,
     neg_v: Vec<f64>,
+    /// The dummy rows' costs.
+    zeros: Vec<f64>,
 }
 
 impl Frontier {
     /// Starts a search over the active columns.
     fn reset(&mut self, active: &[bool], v: &[f64]) {
-        self.col.clear();
-        self.col.extend((0..active.len()).filter(|&j| active[j]));
+        self.dist.clear();
+        self.dist
+            .extend(active.iter().map(|&on| if on { INF } else { f64::NAN }));
+        fill(&mut self.pred, v.len(), NONE);
         self.neg_v.clear();
-        self.neg_v.extend(self.col.iter().map(|&j| -v[j]));
-        fill(&mut self.dist, self.col.len(), INF);
-        fill(&mut self.pred, self.col.len(), NONE);
+        self.neg_v.extend(v.iter().map(|&x| -x));
+        fill(&mut self.zeros, v.len(), 0.0);
     }
 
-    /// Removes entry `idx`, returning its column and predecessor.
-    fn swap_remove(&mut self, idx: usize) -> (usize, usize) {
-        self.dist.swap_remove(idx);
-        self.neg_v.swap_remove(idx);
-        (self.col.swap_remove(idx), self.pred.swap_remove(idx))
+    /// Marks column `j` scanned and returns its predecessor.
+    fn take(&mut self, j: usize) -> usize {
+        self.dist[j] = f64::NAN;
+        self.pred[j]
     }
 
-    /// One Dijkstra step: lowers each column's distance to `dist(column, −v)` (recording
-    /// `label` as predecessor) and returns the smallest distance with its index, preferring
-    /// among equals a column that ends the search. `(INF, NONE)` if none is finite.
+    /// One Dijkstra step: lowers each column's distance to `base + row[j] − v[j]` (`row`
+    /// all zeros when `None`), recording `label` as predecessor, and returns the smallest
+    /// distance with its column (the lowest among equals); `(INF, NONE)` if none is finite.
     #[inline(always)]
-    fn relax_and_select(
-        &mut self,
-        label: usize,
-        dist: impl Fn(usize, f64) -> f64,
-        prefer: impl Fn(usize) -> bool,
-    ) -> (f64, usize) {
-        let mut lowest = INF;
-        let mut best = NONE;
-        let mut best_preferred = false;
-        let entries = self
-            .col
-            .iter()
-            .zip(self.dist.iter_mut())
-            .zip(self.pred.iter_mut())
-            .zip(&self.neg_v);
-        for (idx, (((&j, tentative), pred), &neg_v)) in entries.enumerate() {
-            let d = dist(j, neg_v);
-            // Branch-free: whether a path improves is close to a coin flip on random costs.
-            let improved = d < *tentative;
-            let s = if improved { d } else { *tentative };
-            *tentative = s;
-            *pred = if improved { label } else { *pred };
-            // New minima are rare after the first few columns; keep the common path short.
-            if s <= lowest {
-                if s < lowest {
-                    lowest = s;
-                    best = idx;
-                    best_preferred = prefer(j);
-                } else if best != NONE && !best_preferred && prefer(j) {
-                    best = idx;
-                    best_preferred = true;
-                }
+    fn relax_and_select(&mut self, label: usize, base: f64, row: Option<&[f64]>) -> (f64, usize) {
+        let row = row.unwrap_or(&self.zeros);
+        kernels::relax_select(&mut self.dist, &mut self.pred, row, &self.neg_v, base, label)
+    }
+
+    /// The smallest distance and its column, without relaxing anything.
+    fn select(&self) -> (f64, usize) {
+        let mut best = (INF, NONE);
+        for (j, &t) in self.dist.iter().enumerate() {
+            if t < best.0 {
+                best = (t, j);
             }
         }
-        (lowest, best)
+        best
     }
 }
 

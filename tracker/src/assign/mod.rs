@@ -17,6 +17,7 @@
 
 pub mod bench;
 pub mod components;
+mod kernels;
 pub mod lap;
 mod matrix;
 pub mod merge;

@@ -29,7 +29,8 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use super::lap::{LapWorkspace, RowLists, TightEdges};
+use super::kernels;
+use super::lap::{LapWorkspace, RowLists, RowListsRef, TightEdges};
 use super::matrix::{tie_tolerance, Assignment, CostMatrix};
 
 /// Up to `k` assignments of `costs`, the cheapest first, each distinct: exactly the first `k`
@@ -47,6 +48,8 @@ pub(crate) struct MurtyWorkspace {
     /// The matrix with the current subproblem's forbidden pairs set to infinity.
     work: Vec<f64>,
     finite: RowLists,
+    /// Whether every entry is finite (tight edges are then looked for without `finite`).
+    dense: bool,
     nodes: Vec<Node>,
     /// Per stored node, in node order: its assignment and duals (`n`, `n` and `m` entries),
     /// which rows it fixes (`n`), and its forbidden pairs (`Node::forbidden` long).
@@ -55,6 +58,10 @@ pub(crate) struct MurtyWorkspace {
     sol_v: Vec<f64>,
     fixed: Vec<bool>,
     forbidden: Vec<(usize, usize)>,
+    /// Per stored node, its tight edges row by row (`n + 1` offsets into its own run of
+    /// `tight_cols`), which its children start from.
+    tight_start: Vec<usize>,
+    tight_cols: Vec<usize>,
     expanded: Vec<Expanded>,
     /// The partition orders of the expanded nodes, concatenated.
     orders: Vec<usize>,
@@ -62,8 +69,9 @@ pub(crate) struct MurtyWorkspace {
     /// The costs of the `k` cheapest nodes stored so far (a max-heap).
     cheapest: BinaryHeap<TotalF64>,
     // Scratch for one expansion or child.
-    active: Vec<bool>,
-    ranked: Vec<(f64, usize)>,
+    pen: Vec<f64>,
+    /// Per free row of the node being expanded: its slack, the row, the column attaining it.
+    ranked: Vec<(f64, usize, usize)>,
     child_fixed: Vec<bool>,
     child_forbidden: Vec<(usize, usize)>,
 }
@@ -102,6 +110,8 @@ struct Node {
     cost: f64,
     /// Its forbidden pairs: `forbidden[start..start + len]`.
     forbidden: (usize, usize),
+    /// Where its tight edges start in `tight_cols`.
+    tight_base: usize,
 }
 
 /// A reported node, kept as the parent of its children.
@@ -150,12 +160,15 @@ impl MurtyWorkspace {
         self.work.clear();
         self.work.extend_from_slice(costs.data());
         self.finite = RowLists::finite_entries(costs);
+        self.dense = costs.data().iter().all(|x| x.is_finite());
         self.nodes.clear();
         self.sol_cols.clear();
         self.sol_u.clear();
         self.sol_v.clear();
         self.fixed.clear();
         self.forbidden.clear();
+        self.tight_start.clear();
+        self.tight_cols.clear();
         self.expanded.clear();
         self.orders.clear();
         self.queue.clear();
@@ -238,9 +251,14 @@ impl Murty<'_> {
         ws.fixed.extend_from_slice(&ws.child_fixed);
         let start = ws.forbidden.len();
         ws.forbidden.extend_from_slice(&ws.child_forbidden);
+        let tight = ws.lap.tight_rows();
+        let tight_base = ws.tight_cols.len();
+        ws.tight_start.extend_from_slice(tight.start);
+        ws.tight_cols.extend_from_slice(&tight.cols[..tight.start[self.n]]);
         ws.nodes.push(Node {
             cost,
             forbidden: (start, ws.child_forbidden.len()),
+            tight_base,
         });
         ws.cheapest.push(TotalF64(cost));
         if ws.cheapest.len() > self.k {
@@ -250,6 +268,12 @@ impl Murty<'_> {
     }
 
     /// Queues the children partitioning `node`'s subproblem minus its own assignment.
+    ///
+    /// Child `pos` forbids row `t = order[pos]` its column `c0` and fixes `order[..pos]`, so
+    /// its optimum is the parent's plus a shortest alternating path from `t` to `c0` in reduced
+    /// costs (all non-negative). The path leaves `t` by an edge other than `(t, c0)` and enters
+    /// `c0` from another row still free, or from the dummy rows of the unassigned columns at
+    /// `−v[c0]`: two distinct edges, so the cheapest of each kind add up to a lower bound.
     fn expand(&mut self, node: usize) {
         let (n, m) = (self.n, self.m);
         let ws = &mut *self.ws;
@@ -258,37 +282,44 @@ impl Murty<'_> {
         let cols = &ws.sol_cols[node * n..(node + 1) * n];
         let fixed = &ws.fixed[node * n..(node + 1) * n];
         let (u, v) = (&ws.sol_u[node * n..(node + 1) * n], &ws.sol_v[node * m..(node + 1) * m]);
-        ws.active.clear();
-        ws.active.resize(m, true);
+        // pen[j]: −∞ on the columns a free row may take, +∞ on the others.
+        ws.pen.clear();
+        ws.pen.resize(m, f64::NEG_INFINITY);
         for r in (0..n).filter(|&r| fixed[r]) {
-            ws.active[cols[r]] = false;
+            ws.pen[cols[r]] = f64::INFINITY;
         }
         ws.ranked.clear();
         for r in (0..n).filter(|&r| !fixed[r]) {
-            let s = slack(&ws.work[r * m..(r + 1) * m], u[r], v, &ws.active, cols[r]);
-            ws.ranked.push((s, r));
+            let (s, at) = row_slack(&ws.work[r * m..(r + 1) * m], u[r], v, &mut ws.pen, cols[r]);
+            ws.ranked.push((s, r, at));
         }
         ws.ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
         let parent = ws.expanded.len();
         let start = ws.orders.len();
-        ws.orders.extend(ws.ranked.iter().map(|&(_, r)| r));
+        ws.orders.extend(ws.ranked.iter().map(|&(_, r, _)| r));
         ws.expanded.push(Expanded {
             node,
             order: (start, ws.ranked.len()),
         });
         let cost = ws.nodes[node].cost;
+        let dummies = m > n;
         for pos in 0..ws.ranked.len() {
-            let (full, t) = ws.ranked[pos];
-            // The slack over the columns still active: the same unless its best column went.
-            let s = if pos == 0 || full == f64::INFINITY {
-                full
-            } else {
-                slack(&ws.work[t * m..(t + 1) * m], u[t], v, &ws.active, cols[t])
-            };
-            if s < f64::INFINITY {
+            let (mut s, t, at) = ws.ranked[pos];
+            let c0 = cols[t];
+            // The slack over the columns still open: the same unless its best column went.
+            if s < f64::INFINITY && ws.pen[at] == f64::INFINITY {
+                s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
+            }
+            let mut into = if dummies { -v[c0] } else { f64::INFINITY };
+            for &(_, i, _) in &ws.ranked[pos + 1..] {
+                let x = ws.work[i * m + c0] - u[i] - v[c0];
+                into = if x < into { x } else { into };
+            }
+            let bound = s + into;
+            if bound < f64::INFINITY {
                 let seq = self.next_seq;
                 self.next_seq += 1;
-                let key = cost + s.max(0.0) - self.margin;
+                let key = cost + bound.max(0.0) - self.margin;
                 push(
                     &mut ws.queue,
                     &ws.sol_cols,
@@ -299,7 +330,7 @@ impl Murty<'_> {
                     },
                 );
             }
-            ws.active[cols[t]] = false;
+            ws.pen[c0] = f64::INFINITY;
         }
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
     }
@@ -336,7 +367,17 @@ impl Murty<'_> {
         let limit = worst - ws.nodes[p].cost + self.margin;
         let feasible = ws.lap.reaugment(&ws.work, t, limit);
         if feasible {
-            ws.lap.canonicalize(&ws.work, self.tol, TightEdges::Among(&ws.finite));
+            let base = ws.nodes[p].tight_base;
+            let before = RowListsRef {
+                start: &ws.tight_start[p * (n + 1)..(p + 1) * (n + 1)],
+                cols: &ws.tight_cols[base..],
+            };
+            let source = if ws.dense {
+                TightEdges::Dense
+            } else {
+                TightEdges::Among(&ws.finite)
+            };
+            ws.lap.canonicalize_after_reaugment(&ws.work, self.tol, source, before);
         }
         restore(&mut ws.work, self.costs, &ws.child_forbidden);
         if !feasible {
@@ -412,16 +453,13 @@ fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, e: Entry) {
     }
 }
 
-/// Smallest reduced cost `row[j] − u − v[j]` over the active columns other than `own`: how
-/// much forbidding `own` must at least cost.
-fn slack(row: &[f64], u: f64, v: &[f64], active: &[bool], own: usize) -> f64 {
-    let mut best = f64::INFINITY;
-    for (j, ((&c, &vj), &on)) in row.iter().zip(v).zip(active).enumerate() {
-        let x = c - u - vj;
-        if on && j != own && x < best {
-            best = x;
-        }
-    }
+/// Smallest reduced cost `row[j] − u − v[j]` over the columns `j ≠ own` with `pen[j] = −∞`
+/// (the others have `+∞`), and the first column attaining it: how much forbidding `own`
+/// costs at least.
+fn row_slack(row: &[f64], u: f64, v: &[f64], pen: &mut [f64], own: usize) -> (f64, usize) {
+    let keep = std::mem::replace(&mut pen[own], f64::INFINITY);
+    let best = kernels::masked_min(row, u, v, pen);
+    pen[own] = keep;
     best
 }
 
