@@ -98,9 +98,11 @@ pub struct LapWorkspace {
     row_locked: Vec<bool>,
     /// Tight edges listed by the canonicalization pass, per row and (last) for the hub.
     tight: RowLists,
+    /// The largest finite magnitude of the last matrix solved (what the tie tolerance scales).
+    scale: f64,
     /// Whether the last re-augmentation shifted every dual (see `normalize`).
     shifted: bool,
-    /// Per row, the search that last scanned it (`search` is the current one).
+    /// Per row, the canonicalization that last searched it in full (`search` is the current one).
     row_stamp: Vec<u32>,
     search: u32,
     /// Depth-first search state of the cycle test: colour per node, and a stack.
@@ -121,6 +123,7 @@ impl LapWorkspace {
     /// exists (the workspace contents are then unspecified). Panics on NaN or −∞ entries.
     pub fn solve(&mut self, costs: &CostMatrix) -> Option<f64> {
         let scale = costs.check_entries();
+        self.scale = scale;
         let (n, m) = (costs.rows(), costs.cols());
         self.reset(n, m);
         if n > m {
@@ -144,6 +147,11 @@ impl LapWorkspace {
     /// The row assigned to column `c` in the last solution, if any.
     pub fn col_owner(&self, c: usize) -> Option<usize> {
         Some(self.row4col[c]).filter(|&r| r != NONE)
+    }
+
+    /// The largest magnitude among the finite entries of the last matrix solved.
+    pub(crate) fn scale(&self) -> f64 {
+        self.scale
     }
 
     /// Row duals `u` of the last solution.
@@ -199,14 +207,10 @@ impl LapWorkspace {
         self.v.copy_from_slice(v);
         self.col4row.copy_from_slice(row_to_col);
         self.row4col.fill(NONE);
-        self.col_active.fill(true);
-        for (r, (&c, &fixed)) in row_to_col.iter().zip(fixed_rows).enumerate() {
+        for (r, &c) in row_to_col.iter().enumerate() {
             self.row4col[c] = r;
-            self.row_active[r] = !fixed;
-            if fixed {
-                self.col_active[c] = false;
-            }
         }
+        self.set_fixed(fixed_rows);
     }
 
     /// Takes row `t`'s column `c0` away and finds the new optimum of the subproblem, whose
@@ -245,11 +249,6 @@ impl LapWorkspace {
         self.scanned_rows.clear();
         self.scanned_cols.clear();
         self.hub_entry = NONE;
-        self.search = self.search.wrapping_add(1);
-        if self.search == 0 {
-            self.row_stamp.iter_mut().for_each(|s| *s = 0);
-            self.search = 1;
-        }
         let mut min_val = 0.0;
         let mut scan = Scan::Row(start);
         loop {
@@ -271,7 +270,6 @@ impl LapWorkspace {
             }
             if let Scan::Row(i) = scan {
                 self.scanned_rows.push(i);
-                self.row_stamp[i] = self.search;
             }
             min_val = lowest;
             let j = best;
@@ -366,47 +364,81 @@ impl LapWorkspace {
         self.settle();
     }
 
-    /// [`Self::canonicalize`] after a [`Self::reaugment`], given the tight edges `before` of the
-    /// solution it started from (as [`Self::tight_rows`] returned them then). A row the search
-    /// did not scan kept its dual, and the scanned columns' duals only fell, so none of its
-    /// reduced costs fell: its tight edges are among its old ones and only those are checked.
-    /// Scanned rows are searched in full, and all of them when `normalize` shifted the duals
-    /// (which rounds every reduced cost anew).
-    pub(crate) fn canonicalize_after_reaugment(
+    /// [`Self::canonicalize`] for a solution that one [`Self::reaugment`] made from another
+    /// whose tight edges were `before` (as [`Self::tight_rows`] returned them), `rescan` being
+    /// the rows that search scanned, or `None` if it shifted every dual. A row the search did
+    /// not scan kept its dual, and the scanned columns' duals only fell, so none of its reduced
+    /// costs fell: its tight edges are among its old ones, and only those are checked. The
+    /// others are searched in full, and all rows when `normalize` shifted the duals (which
+    /// rounds every reduced cost anew).
+    pub(crate) fn canonicalize_from(
         &mut self,
         data: &[f64],
         tol: f64,
         source: TightEdges,
         before: RowListsRef,
+        rescan: Option<&[usize]>,
     ) {
-        if self.shifted {
-            self.list_tight_edges(data, tol, source);
-        } else {
-            let m = self.cols;
-            let (u, v, col_active) = (&self.u, &self.v, &self.col_active);
-            let out = &mut self.tight;
-            out.start.clear();
-            out.cols.clear();
-            for r in 0..self.rows {
-                out.start.push(out.cols.len());
-                if !self.row_active[r] {
-                    continue;
-                }
-                let (row, u) = (&data[r * m..(r + 1) * m], u[r]);
-                if self.row_stamp[r] == self.search {
-                    push_tight(out, row, u, v, col_active, tol, source, r);
-                } else {
-                    let old = &before.cols[before.start[r]..before.start[r + 1]];
-                    out.cols.extend(
-                        old.iter()
-                            .copied()
-                            .filter(|&k| row[k] - u - v[k] <= tol && col_active[k]),
-                    );
-                }
-            }
-            push_hub(out, v, col_active, tol);
+        let Some(rescan) = rescan else {
+            self.canonicalize(data, tol, source);
+            return;
+        };
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            self.row_stamp.iter_mut().for_each(|s| *s = 0);
+            self.search = 1;
         }
+        for &r in rescan {
+            self.row_stamp[r] = self.search;
+        }
+        let m = self.cols;
+        let (u, v, col_active) = (&self.u, &self.v, &self.col_active);
+        let out = &mut self.tight;
+        out.start.clear();
+        out.cols.clear();
+        for r in 0..self.rows {
+            out.start.push(out.cols.len());
+            if !self.row_active[r] {
+                continue;
+            }
+            let (row, u) = (&data[r * m..(r + 1) * m], u[r]);
+            if self.row_stamp[r] == self.search {
+                push_tight(out, row, u, v, col_active, tol, source, r);
+            } else {
+                let old = &before.cols[before.start[r]..before.start[r + 1]];
+                out.cols.extend(
+                    old.iter()
+                        .copied()
+                        .filter(|&k| row[k] - u - v[k] <= tol && col_active[k]),
+                );
+            }
+        }
+        push_hub(out, v, col_active, tol);
         self.settle();
+    }
+
+    /// The rows the last [`Self::reaugment`] scanned, or `None` if it shifted every dual.
+    pub(crate) fn reaugmented_rows(&self) -> Option<&[usize]> {
+        (!self.shifted).then_some(&self.scanned_rows[..])
+    }
+
+    /// Puts back row `t`'s column `c0` after a [`Self::reaugment`] that failed, which leaves
+    /// the workspace as loaded.
+    pub(crate) fn undo_failed_reaugment(&mut self, t: usize, c0: usize) {
+        self.col4row[t] = c0;
+        self.row4col[c0] = t;
+    }
+
+    /// Makes the rows flagged in `fixed_rows`, and their columns, the ones not taking part
+    /// (the others all do), for the loaded assignment.
+    pub(crate) fn set_fixed(&mut self, fixed_rows: &[bool]) {
+        self.col_active.fill(true);
+        for (r, (&c, &fixed)) in self.col4row.iter().zip(fixed_rows).enumerate() {
+            self.row_active[r] = !fixed;
+            if fixed {
+                self.col_active[c] = false;
+            }
+        }
     }
 
     /// The tight edges of each row of the last solution, own column included (valid after

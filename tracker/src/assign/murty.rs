@@ -45,28 +45,31 @@ pub fn murty_k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
 #[derive(Default)]
 pub(crate) struct MurtyWorkspace {
     lap: LapWorkspace,
+    /// The node whose solution `lap` holds as stored (whichever rows it has fixed).
+    loaded: Option<usize>,
     /// The matrix with the current subproblem's forbidden pairs set to infinity.
     work: Vec<f64>,
     finite: RowLists,
     /// Whether every entry is finite (tight edges are then looked for without `finite`).
     dense: bool,
     nodes: Vec<Node>,
-    /// Per stored node, in node order: its assignment and duals (`n`, `n` and `m` entries),
-    /// which rows it fixes (`n`), and its forbidden pairs (`Node::forbidden` long).
+    /// Per stored node, in node order: its assignment and duals (`n`, `n` and `m` entries)
+    /// and which rows it fixes (`n`). Its forbidden pairs, the rows its re-augmentation
+    /// scanned and its tight edges are runs of the next four.
     sol_cols: Vec<usize>,
     sol_u: Vec<f64>,
     sol_v: Vec<f64>,
     fixed: Vec<bool>,
     forbidden: Vec<(usize, usize)>,
-    /// Per stored node, its tight edges row by row (`n + 1` offsets into its own run of
-    /// `tight_cols`), which its children start from.
+    scanned: Vec<usize>,
+    /// Row by row (`n + 1` offsets into the node's run of `tight_cols`).
     tight_start: Vec<usize>,
     tight_cols: Vec<usize>,
     expanded: Vec<Expanded>,
     /// The partition orders of the expanded nodes, concatenated.
     orders: Vec<usize>,
     queue: Vec<Entry>,
-    /// The costs of the `k` cheapest nodes stored so far (a max-heap).
+    /// Upper bounds of the costs of the `k` cheapest nodes stored so far (a max-heap).
     cheapest: BinaryHeap<TotalF64>,
     // Scratch for one expansion or child.
     pen: Vec<f64>,
@@ -84,34 +87,40 @@ pub(crate) fn murty_k_best_in(costs: &CostMatrix, k: usize, ws: &mut MurtyWorksp
     let Some(cost) = ws.lap.solve(costs) else {
         return Vec::new();
     };
-    let tol = tie_tolerance(costs.check_entries());
-    ws.start(costs);
+    let tol = tie_tolerance(ws.lap.scale());
+    ws.start(costs, k);
+    let (n, m) = (costs.rows(), costs.cols());
     let mut murty = Murty {
         costs,
-        n: costs.rows(),
-        m: costs.cols(),
+        n,
+        m,
         k,
         tol,
-        // Bounds are lowered by this much so rounding never puts them above the true cost.
-        margin: (costs.rows() as f64 + 1.0) * tol,
+        // Bounds are lowered by this much so that rounding, or the tie tolerance letting an
+        // optimum cost up to `tol` more per edge, never puts them above the true cost.
+        margin: (n + m + 1) as f64 * tol,
         next_seq: 0,
         ws,
     };
-    let root = murty.store(cost);
-    murty.push(Entry {
-        key: cost,
-        kind: Kind::Solved(root),
-    });
+    let root = murty.store(cost, cost, usize::MAX);
+    murty.keep_tight(root);
+    murty.push(cost, Kind::Solved(root));
     murty.run()
 }
 
-/// A solved subproblem; its assignment, duals and fixed rows are in the workspace's arrays.
+/// A stored subproblem with an optimal solution; its arrays are in the workspace.
 struct Node {
+    /// The cost of its solution once settled, a lower bound of it before.
     cost: f64,
+    /// The node it was re-augmented from.
+    parent: usize,
     /// Its forbidden pairs: `forbidden[start..start + len]`.
     forbidden: (usize, usize),
-    /// Where its tight edges start in `tight_cols`.
-    tight_base: usize,
+    /// The rows its re-augmentation scanned, `scanned[start..start + len]`; `None` if that
+    /// shifted every dual.
+    scanned: Option<(usize, usize)>,
+    /// Once settled: where its tight edges start in `tight_start` and `tight_cols`.
+    tight: (usize, usize),
 }
 
 /// A reported node, kept as the parent of its children.
@@ -125,14 +134,20 @@ struct Expanded {
 #[derive(Clone, Copy)]
 enum Kind {
     /// A child not solved yet; its key is a lower bound of its cost.
-    Pending { seq: usize, parent: usize, pos: usize },
-    /// A solved subproblem (node index); its key is its cost.
+    Pending { parent: usize, pos: usize },
+    /// A solved child whose optimum is not yet made the lexicographically smallest; its key
+    /// is a lower bound of that one's cost.
+    Unsettled(usize),
+    /// A settled node; its key is its cost.
     Solved(usize),
 }
 
+/// A queue entry: `key` is the `f64` key as an integer of the same total order, and `seq`
+/// (push order) breaks ties between bounds.
 #[derive(Clone, Copy)]
 struct Entry {
-    key: f64,
+    key: u64,
+    seq: usize,
     kind: Kind,
 }
 
@@ -154,18 +169,41 @@ impl Ord for TotalF64 {
     }
 }
 
+/// `x` as an integer that orders like `f64::total_cmp`.
+fn ordered_bits(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 {
+        !b
+    } else {
+        b | 1 << 63
+    }
+}
+
 impl MurtyWorkspace {
     /// Empties the buffers for a run on `costs`, whose solution is in `lap`.
-    fn start(&mut self, costs: &CostMatrix) {
+    fn start(&mut self, costs: &CostMatrix, k: usize) {
+        let (n, m) = (costs.rows(), costs.cols());
+        self.loaded = None;
         self.work.clear();
         self.work.extend_from_slice(costs.data());
-        self.finite = RowLists::finite_entries(costs);
         self.dense = costs.data().iter().all(|x| x.is_finite());
+        if !self.dense {
+            self.finite = RowLists::finite_entries(costs);
+        }
+        // Room for the nodes a run usually stores, so that the arrays rarely move.
+        let nodes = 3 * k.min(1 << 12) + 8;
         self.nodes.clear();
-        self.sol_cols.clear();
-        self.sol_u.clear();
-        self.sol_v.clear();
+        self.nodes.reserve(nodes);
+        for (buf, len) in [(&mut self.sol_cols, n), (&mut self.scanned, n)] {
+            buf.clear();
+            buf.reserve(nodes * len);
+        }
+        for (buf, len) in [(&mut self.sol_u, n), (&mut self.sol_v, m)] {
+            buf.clear();
+            buf.reserve(nodes * len);
+        }
         self.fixed.clear();
+        self.fixed.reserve(nodes * n);
         self.forbidden.clear();
         self.tight_start.clear();
         self.tight_cols.clear();
@@ -174,7 +212,7 @@ impl MurtyWorkspace {
         self.queue.clear();
         self.cheapest.clear();
         self.child_fixed.clear();
-        self.child_fixed.resize(costs.rows(), false);
+        self.child_fixed.resize(n, false);
         self.child_forbidden.clear();
     }
 }
@@ -195,18 +233,19 @@ impl Murty<'_> {
         let mut out = Vec::with_capacity(self.k);
         while let Some(item) = self.pop() {
             match item.kind {
-                Kind::Pending { parent, pos, .. } => {
+                Kind::Pending { parent, pos } => {
                     // A child dearer than the k-th cheapest node found cannot be reported.
                     let worst = self.worst_needed();
-                    if item.key > worst {
+                    if item.key > ordered_bits(worst) {
                         continue;
                     }
                     if let Some(node) = self.solve_child(parent, pos, worst) {
-                        self.push(Entry {
-                            key: self.ws.nodes[node].cost,
-                            kind: Kind::Solved(node),
-                        });
+                        self.push(self.ws.nodes[node].cost, Kind::Unsettled(node));
                     }
+                }
+                Kind::Unsettled(node) => {
+                    let cost = self.settle(node);
+                    self.push(cost, Kind::Solved(node));
                 }
                 Kind::Solved(node) => {
                     out.push(Assignment {
@@ -226,8 +265,9 @@ impl Murty<'_> {
         out
     }
 
-    /// The cost of the k-th cheapest node stored so far (infinite while fewer than `k`): the
-    /// output is among the nodes at most this dear, so nothing dearer needs solving.
+    /// An upper bound of the cost of the k-th cheapest node stored so far (infinite while
+    /// fewer than `k`): the output is among the nodes at most this dear, so nothing dearer
+    /// needs solving.
     fn worst_needed(&self) -> f64 {
         if self.ws.cheapest.len() < self.k {
             f64::INFINITY
@@ -240,9 +280,10 @@ impl Murty<'_> {
         &self.ws.sol_cols[node * self.n..(node + 1) * self.n]
     }
 
-    /// Stores the solution in `lap` as a new node of cost `cost`, fixing the rows flagged in
+    /// Stores the solution in `lap` as a new node re-augmented from `parent`, with cost (or a
+    /// lower bound) `cost` and an upper bound `most`, fixing the rows flagged in
     /// `child_fixed` and forbidding `child_forbidden`.
-    fn store(&mut self, cost: f64) -> usize {
+    fn store(&mut self, cost: f64, most: f64, parent: usize) -> usize {
         let ws = &mut *self.ws;
         let id = ws.nodes.len();
         ws.sol_cols.extend_from_slice(ws.lap.row_to_col());
@@ -251,20 +292,78 @@ impl Murty<'_> {
         ws.fixed.extend_from_slice(&ws.child_fixed);
         let start = ws.forbidden.len();
         ws.forbidden.extend_from_slice(&ws.child_forbidden);
-        let tight = ws.lap.tight_rows();
-        let tight_base = ws.tight_cols.len();
-        ws.tight_start.extend_from_slice(tight.start);
-        ws.tight_cols.extend_from_slice(&tight.cols[..tight.start[self.n]]);
+        let scanned = ws.lap.reaugmented_rows().map(|rows| {
+            let s = ws.scanned.len();
+            ws.scanned.extend_from_slice(rows);
+            (s, rows.len())
+        });
         ws.nodes.push(Node {
             cost,
+            parent,
             forbidden: (start, ws.child_forbidden.len()),
-            tight_base,
+            scanned,
+            tight: (usize::MAX, usize::MAX),
         });
-        ws.cheapest.push(TotalF64(cost));
+        ws.cheapest.push(TotalF64(most));
         if ws.cheapest.len() > self.k {
             ws.cheapest.pop();
         }
         id
+    }
+
+    /// Keeps the tight edges that `lap` listed for `node`, which its children start from.
+    fn keep_tight(&mut self, node: usize) {
+        let ws = &mut *self.ws;
+        let tight = ws.lap.tight_rows();
+        ws.nodes[node].tight = (ws.tight_start.len(), ws.tight_cols.len());
+        ws.tight_start.extend_from_slice(tight.start);
+        ws.tight_cols.extend_from_slice(&tight.cols[..tight.start[self.n]]);
+    }
+
+    /// Loads `node`'s solution into `lap`, with the rows in `fixed` fixed.
+    fn load(ws: &mut MurtyWorkspace, node: usize, n: usize, m: usize, fixed: &[bool]) {
+        if ws.loaded == Some(node) {
+            ws.lap.set_fixed(fixed);
+        } else {
+            ws.lap.load(
+                &ws.sol_u[node * n..(node + 1) * n],
+                &ws.sol_v[node * m..(node + 1) * m],
+                &ws.sol_cols[node * n..(node + 1) * n],
+                fixed,
+            );
+            ws.loaded = Some(node);
+        }
+    }
+
+    /// Makes `node`'s solution the lexicographically smallest optimum of its subproblem
+    /// (starting from its parent's tight edges) and its cost exact; returns the cost.
+    fn settle(&mut self, node: usize) -> f64 {
+        let (n, m) = (self.n, self.m);
+        let ws = &mut *self.ws;
+        let mut fixed = std::mem::take(&mut ws.child_fixed);
+        fixed.copy_from_slice(&ws.fixed[node * n..(node + 1) * n]);
+        Self::load(ws, node, n, m, &fixed);
+        ws.child_fixed = fixed;
+        let (fs, fl) = ws.nodes[node].forbidden;
+        forbid(&mut ws.work, m, &ws.forbidden[fs..fs + fl]);
+        let (ts, tc) = ws.nodes[ws.nodes[node].parent].tight;
+        let before = RowListsRef {
+            start: &ws.tight_start[ts..ts + n + 1],
+            cols: &ws.tight_cols[tc..],
+        };
+        let rescan = ws.nodes[node].scanned.map(|(s, l)| &ws.scanned[s..s + l]);
+        let source = if ws.dense {
+            TightEdges::Dense
+        } else {
+            TightEdges::Among(&ws.finite)
+        };
+        ws.lap.canonicalize_from(&ws.work, self.tol, source, before, rescan);
+        restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
+        ws.sol_cols[node * n..(node + 1) * n].copy_from_slice(ws.lap.row_to_col());
+        let cost = self.costs.assignment_cost(ws.lap.row_to_col());
+        ws.nodes[node].cost = cost;
+        self.keep_tight(node);
+        cost
     }
 
     /// Queues the children partitioning `node`'s subproblem minus its own assignment.
@@ -274,8 +373,10 @@ impl Murty<'_> {
     /// costs (all non-negative). The path leaves `t` by an edge other than `(t, c0)` and enters
     /// `c0` from another row still free, or from the dummy rows of the unassigned columns at
     /// `−v[c0]`: two distinct edges, so the cheapest of each kind add up to a lower bound.
+    /// Children whose bound is already above the k-th cheapest node are not queued at all.
     fn expand(&mut self, node: usize) {
         let (n, m) = (self.n, self.m);
+        let worst = self.worst_needed();
         let ws = &mut *self.ws;
         let (fs, fl) = ws.nodes[node].forbidden;
         forbid(&mut ws.work, m, &ws.forbidden[fs..fs + fl]);
@@ -302,33 +403,34 @@ impl Murty<'_> {
             order: (start, ws.ranked.len()),
         });
         let cost = ws.nodes[node].cost;
+        // How far above `cost` a child may be bounded and still matter.
+        let room = worst - cost + self.margin;
         let dummies = m > n;
         for pos in 0..ws.ranked.len() {
             let (mut s, t, at) = ws.ranked[pos];
             let c0 = cols[t];
-            // The slack over the columns still open: the same unless its best column went.
-            if s < f64::INFINITY && ws.pen[at] == f64::INFINITY {
-                s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
-            }
-            let mut into = if dummies { -v[c0] } else { f64::INFINITY };
-            for &(_, i, _) in &ws.ranked[pos + 1..] {
-                let x = ws.work[i * m + c0] - u[i] - v[c0];
-                into = if x < into { x } else { into };
-            }
-            let bound = s + into;
-            if bound < f64::INFINITY {
-                let seq = self.next_seq;
-                self.next_seq += 1;
-                let key = cost + bound.max(0.0) - self.margin;
-                push(
-                    &mut ws.queue,
-                    &ws.sol_cols,
-                    n,
-                    Entry {
+            if s < f64::INFINITY && s <= room {
+                // The slack over the columns still open: the same unless its best column went.
+                if ws.pen[at] == f64::INFINITY {
+                    s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
+                }
+                let mut into = if dummies { -v[c0] } else { f64::INFINITY };
+                for &(_, i, _) in &ws.ranked[pos + 1..] {
+                    let x = ws.work[i * m + c0] - u[i] - v[c0];
+                    into = if x < into { x } else { into };
+                }
+                let bound = s + into;
+                if bound <= room {
+                    let key = cost + bound.max(0.0) - self.margin;
+                    push(
+                        &mut ws.queue,
+                        &ws.sol_cols,
+                        n,
+                        &mut self.next_seq,
                         key,
-                        kind: Kind::Pending { seq, parent, pos },
-                    },
-                );
+                        Kind::Pending { parent, pos },
+                    );
+                }
             }
             ws.pen[c0] = f64::INFINITY;
         }
@@ -336,7 +438,7 @@ impl Murty<'_> {
     }
 
     /// Solves child `pos` of expanded node `parent`, starting from the parent's solution;
-    /// `None` when it is infeasible or dearer than `worst`.
+    /// `None` when it is infeasible or dearer than `worst`. The child is stored unsettled.
     fn solve_child(&mut self, parent: usize, pos: usize, worst: f64) -> Option<usize> {
         let (n, m) = (self.n, self.m);
         let ws = &mut *self.ws;
@@ -346,7 +448,7 @@ impl Murty<'_> {
         } = ws.expanded[parent];
         let order = &ws.orders[os..os + pos + 1];
         let t = order[pos];
-        let cols = &ws.sol_cols[p * n..(p + 1) * n];
+        let c0 = ws.sol_cols[p * n + t];
         ws.child_fixed.copy_from_slice(&ws.fixed[p * n..(p + 1) * n]);
         for &r in &order[..pos] {
             ws.child_fixed[r] = true;
@@ -355,43 +457,38 @@ impl Murty<'_> {
         ws.child_forbidden.clear();
         let inherited = ws.forbidden[fs..fs + fl].iter().filter(|&&(r, _)| !ws.child_fixed[r]);
         ws.child_forbidden.extend(inherited);
-        ws.child_forbidden.push((t, cols[t]));
-        ws.lap.load(
-            &ws.sol_u[p * n..(p + 1) * n],
-            &ws.sol_v[p * m..(p + 1) * m],
-            cols,
-            &ws.child_fixed,
-        );
+        ws.child_forbidden.push((t, c0));
+        let fixed = std::mem::take(&mut ws.child_fixed);
+        Self::load(ws, p, n, m, &fixed);
+        ws.child_fixed = fixed;
         forbid(&mut ws.work, m, &ws.child_forbidden);
         // How much dearer than its parent the child may be and still matter.
         let limit = worst - ws.nodes[p].cost + self.margin;
         let feasible = ws.lap.reaugment(&ws.work, t, limit);
-        if feasible {
-            let base = ws.nodes[p].tight_base;
-            let before = RowListsRef {
-                start: &ws.tight_start[p * (n + 1)..(p + 1) * (n + 1)],
-                cols: &ws.tight_cols[base..],
-            };
-            let source = if ws.dense {
-                TightEdges::Dense
-            } else {
-                TightEdges::Among(&ws.finite)
-            };
-            ws.lap.canonicalize_after_reaugment(&ws.work, self.tol, source, before);
-        }
         restore(&mut ws.work, self.costs, &ws.child_forbidden);
         if !feasible {
+            ws.lap.undo_failed_reaugment(t, c0);
             return None;
         }
-        let cost = self.costs.assignment_cost(ws.lap.row_to_col());
-        if cost > worst {
+        ws.loaded = None;
+        let found = self.costs.assignment_cost(ws.lap.row_to_col());
+        if found - self.margin > worst {
             return None;
         }
-        Some(self.store(cost))
+        let node = self.store(found - self.margin, found + self.margin, p);
+        self.ws.loaded = Some(node);
+        Some(node)
     }
 
-    fn push(&mut self, e: Entry) {
-        push(&mut self.ws.queue, &self.ws.sol_cols, self.n, e);
+    fn push(&mut self, key: f64, kind: Kind) {
+        push(
+            &mut self.ws.queue,
+            &self.ws.sol_cols,
+            self.n,
+            &mut self.next_seq,
+            key,
+            kind,
+        );
     }
 
     /// Removes and returns the first entry of the queue.
@@ -406,10 +503,10 @@ impl Murty<'_> {
         let (mut i, len) = (0, q.len());
         loop {
             let (l, r) = (2 * i + 1, 2 * i + 2);
-            let mut c = l;
             if l >= len {
                 break;
             }
+            let mut c = l;
             if r < len && before(&q[r], &q[l], &ws.sol_cols, self.n) {
                 c = r;
             }
@@ -423,25 +520,31 @@ impl Murty<'_> {
     }
 }
 
-/// Queue order: smaller key first; at equal keys a pending child comes before solved nodes
-/// (its optimum may equal the key and be lexicographically smaller), solved ones by
-/// `row_to_col`. A strict total order, so the pops do not depend on how the heap is built.
+/// Queue order: smaller key first; at equal keys bounds (pending and unsettled children)
+/// come before settled nodes (their optimum may equal the key and be lexicographically
+/// smaller), bounds in push order, settled nodes by `row_to_col`. A strict total order, so
+/// the pops do not depend on how the heap is built.
+#[inline]
 fn before(a: &Entry, b: &Entry, sol_cols: &[usize], n: usize) -> bool {
-    match a.key.total_cmp(&b.key) {
-        Ordering::Less => true,
-        Ordering::Greater => false,
-        Ordering::Equal => match (a.kind, b.kind) {
-            (Kind::Pending { seq: x, .. }, Kind::Pending { seq: y, .. }) => x < y,
-            (Kind::Pending { .. }, Kind::Solved(_)) => true,
-            (Kind::Solved(_), Kind::Pending { .. }) => false,
-            (Kind::Solved(x), Kind::Solved(y)) => sol_cols[x * n..(x + 1) * n] < sol_cols[y * n..(y + 1) * n],
-        },
+    if a.key != b.key {
+        return a.key < b.key;
+    }
+    match (a.kind, b.kind) {
+        (Kind::Solved(x), Kind::Solved(y)) => sol_cols[x * n..(x + 1) * n] < sol_cols[y * n..(y + 1) * n],
+        (Kind::Solved(_), _) => false,
+        (_, Kind::Solved(_)) => true,
+        _ => a.seq < b.seq,
     }
 }
 
-/// Adds `e` to the binary heap `q` (ordered by [`before`]).
-fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, e: Entry) {
-    q.push(e);
+/// Adds an entry to the binary heap `q` (ordered by [`before`]).
+fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, seq: &mut usize, key: f64, kind: Kind) {
+    q.push(Entry {
+        key: ordered_bits(key),
+        seq: *seq,
+        kind,
+    });
+    *seq += 1;
     let mut i = q.len() - 1;
     while i > 0 {
         let parent = (i - 1) / 2;
