@@ -15,7 +15,7 @@ use std::cmp::Ordering;
 
 use super::matrix::{Assignment, CostMatrix};
 use super::merge::k_best_combinations_with;
-use super::murty::{murty_k_best, murty_k_best_in, MurtyWorkspace};
+use super::murty::{murty_k_best, murty_k_best_in, with_workspace};
 
 /// A connected component of the bipartite graph of finite entries.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -94,22 +94,27 @@ pub fn k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
         return Vec::new();
     }
     let mut lists: Vec<Vec<Assignment>> = Vec::with_capacity(comps.len());
-    let mut ws = MurtyWorkspace::default();
-    for comp in &comps {
-        let sub = comp.submatrix(costs);
-        // Most components are a marker or two with a few choices each: listing all their
-        // assignments is far cheaper than setting up Murty's method.
-        let list = match enumerate_small(&sub, 8 * k.max(4)) {
-            Some(mut all) => {
-                all.truncate(k);
-                all
+    let feasible = with_workspace(|ws| {
+        for comp in &comps {
+            let sub = comp.submatrix(costs);
+            // Most components are a marker or two with a few choices each: listing all their
+            // assignments is far cheaper than setting up Murty's method.
+            let list = match enumerate_small(&sub, 8 * k.max(4)) {
+                Some(mut all) => {
+                    all.truncate(k);
+                    all
+                }
+                None => murty_k_best_in(&sub, k, ws),
+            };
+            if list.is_empty() {
+                return false;
             }
-            None => murty_k_best_in(&sub, k, &mut ws),
-        };
-        if list.is_empty() {
-            return Vec::new();
+            lists.push(list);
         }
-        lists.push(list);
+        true
+    });
+    if !feasible {
+        return Vec::new();
     }
     let cost_lists: Vec<Vec<f64>> = lists.iter().map(|l| l.iter().map(|a| a.cost).collect()).collect();
     // Ties are broken by the whole row_to_col, compared over the rows of the components

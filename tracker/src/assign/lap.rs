@@ -487,30 +487,51 @@ impl LapWorkspace {
         const NEW: u8 = 0;
         const OPEN: u8 = 1;
         const DONE: u8 = 2;
-        let hub = self.rows;
-        fill(&mut self.colour, hub + 1, NEW);
+        let (n, hub) = (self.rows, self.rows);
+        let (start, cols) = (&self.tight.start[..n + 2], &self.tight.cols[..]);
+        let (col4row, row4col) = (&self.col4row[..n], &self.row4col[..]);
+        self.colour.clear();
+        // Rows whose only tight edge is their own have no arc, so lie on no cycle; nor does
+        // the hub when no column is free, since only free columns lead to it.
+        self.colour.extend((0..n).map(|r| {
+            let own = &cols[start[r]..start[r + 1]];
+            if own.len() > 1 || own.len() == 1 && own[0] != col4row[r] {
+                NEW
+            } else {
+                DONE
+            }
+        }));
+        self.colour.push(if self.cols > n { NEW } else { DONE });
+        let colour = &mut self.colour;
+        let stack = &mut self.stack;
         for root in 0..=hub {
-            if self.colour[root] != NEW {
+            if colour[root] != NEW {
                 continue;
             }
-            self.colour[root] = OPEN;
-            self.stack.clear();
-            self.stack.push((root, self.tight.start[root]));
-            while let Some(&mut (node, ref mut e)) = self.stack.last_mut() {
-                let end = self.tight.start[node + 1];
+            colour[root] = OPEN;
+            stack.clear();
+            stack.push((root, start[root]));
+            while let Some(top) = stack.last_mut() {
+                let (node, end) = (top.0, start[top.0 + 1]);
                 let mut next = NONE;
-                while *e < end {
-                    let j = self.tight.cols[*e];
-                    *e += 1;
-                    let holder = self.row4col[j];
-                    let target = match (node == hub, holder) {
-                        (true, NONE) => continue,
-                        (true, h) => h,
-                        (false, _) if j == self.col4row[node] => continue,
-                        (false, NONE) => hub,
-                        (false, h) => h,
+                while top.1 < end {
+                    let j = cols[top.1];
+                    top.1 += 1;
+                    let holder = row4col[j];
+                    let target = if node == hub {
+                        holder
+                    } else if j == col4row[node] {
+                        continue;
+                    } else if holder == NONE {
+                        hub
+                    } else {
+                        holder
                     };
-                    match self.colour[target] {
+                    // A free column in the hub's list: the dummies swap among themselves.
+                    if target == NONE {
+                        continue;
+                    }
+                    match colour[target] {
                         OPEN => return true,
                         NEW => {
                             next = target;
@@ -520,11 +541,11 @@ impl LapWorkspace {
                     }
                 }
                 if next == NONE {
-                    self.colour[node] = DONE;
-                    self.stack.pop();
+                    colour[node] = DONE;
+                    stack.pop();
                 } else {
-                    self.colour[next] = OPEN;
-                    self.stack.push((next, self.tight.start[next]));
+                    colour[next] = OPEN;
+                    stack.push((next, start[next]));
                 }
             }
         }

@@ -93,10 +93,8 @@ impl CostMatrix {
             self.rows,
             "assignment_cost: one column per row expected"
         );
-        row_to_col
-            .iter()
-            .enumerate()
-            .fold(0.0, |acc, (r, &c)| acc + self.get(r, c))
+        let rows = self.data.chunks_exact(self.cols.max(1));
+        row_to_col.iter().zip(rows).fold(0.0, |acc, (&c, row)| acc + row[c])
     }
 
     /// Panics on NaN or −∞ entries; returns the largest magnitude of the finite entries (the

@@ -38,7 +38,20 @@ use super::matrix::{tie_tolerance, Assignment, CostMatrix};
 /// (fewer when fewer exist; none when the problem is infeasible or `rows > cols`), up to the
 /// tie tolerance described in the module documentation. Panics on NaN or −∞ entries.
 pub fn murty_k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
-    murty_k_best_in(costs, k, &mut MurtyWorkspace::default())
+    with_workspace(|ws| murty_k_best_in(costs, k, ws))
+}
+
+thread_local! {
+    static WORKSPACE: std::cell::RefCell<MurtyWorkspace> = std::cell::RefCell::default();
+}
+
+/// Runs `f` with this thread's workspace (a fresh one if that is in use), so that repeated
+/// calls reuse its buffers instead of allocating them anew.
+pub(crate) fn with_workspace<T>(f: impl FnOnce(&mut MurtyWorkspace) -> T) -> T {
+    WORKSPACE.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut ws) => f(&mut ws),
+        Err(_) => f(&mut MurtyWorkspace::default()),
+    })
 }
 
 /// The buffers of [`murty_k_best`], kept by callers that rank many small matrices in a row.
@@ -205,12 +218,20 @@ impl MurtyWorkspace {
         self.fixed.clear();
         self.fixed.reserve(nodes * n);
         self.forbidden.clear();
+        self.forbidden.reserve(nodes * 4);
+        let expanded = k.min(1 << 12) + 1;
         self.tight_start.clear();
+        self.tight_start.reserve(expanded * (n + 1));
         self.tight_cols.clear();
+        self.tight_cols.reserve(expanded * 3 * n);
         self.expanded.clear();
+        self.expanded.reserve(expanded);
         self.orders.clear();
+        self.orders.reserve(expanded * n);
         self.queue.clear();
+        self.queue.reserve(expanded * n / 2);
         self.cheapest.clear();
+        self.cheapest.reserve(expanded + 1);
         self.child_fixed.clear();
         self.child_fixed.resize(n, false);
         self.child_forbidden.clear();
@@ -394,7 +415,9 @@ impl Murty<'_> {
             let (s, at) = row_slack(&ws.work[r * m..(r + 1) * m], u[r], v, &mut ws.pen, cols[r]);
             ws.ranked.push((s, r, at));
         }
-        ws.ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        // Decreasing slack, then increasing row (a strict order, so unstable sorting is exact).
+        ws.ranked
+            .sort_unstable_by_key(|&(s, r, _)| (std::cmp::Reverse(ordered_bits(s)), r));
         let parent = ws.expanded.len();
         let start = ws.orders.len();
         ws.orders.extend(ws.ranked.iter().map(|&(_, r, _)| r));
