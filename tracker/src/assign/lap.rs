@@ -15,7 +15,7 @@
 //! small change cheap: Murty's k-best method ([`super::murty`]) starts each subproblem from its
 //! parent's duals and re-augments the single row the partition frees, instead of starting from
 //! scratch. That re-augmentation is the same Dijkstra search with one extra node standing for
-//! the implicit dummy rows of the square problem (see `LapWorkspace::reaugment`).
+//! the implicit dummy rows of the square problem (see `LapWorkspace::reaugment_from`).
 //!
 //! Among several optimal assignments the solver returns the lexicographically smallest
 //! `row_to_col` (a final pass over the zero-reduced-cost edges), so the answer is a function of
@@ -87,14 +87,7 @@ pub struct LapWorkspace {
     /// Rows and columns taking part (Murty subproblems switch off fixed ones).
     row_active: Vec<bool>,
     col_active: Vec<bool>,
-    frontier: Frontier,
-    /// Final distance and predecessor of each column scanned by the last search.
-    shortest: Vec<f64>,
-    path: Vec<usize>,
-    scanned_rows: Vec<usize>,
-    scanned_cols: Vec<usize>,
-    /// The first unassigned column a re-augmenting search reached (whose dummy row the hub is).
-    hub_entry: usize,
+    sp: Dijkstra,
     row_locked: Vec<bool>,
     /// Tight edges listed by the canonicalization pass, per row and (last) for the hub.
     tight: RowLists,
@@ -102,9 +95,9 @@ pub struct LapWorkspace {
     scale: f64,
     /// Whether the last re-augmentation shifted every dual (see `normalize`).
     shifted: bool,
-    /// Per row, the canonicalization that last searched it in full (`search` is the current one).
+    /// Per row, the canonicalization that last searched it in full (`stamp` is the current one).
     row_stamp: Vec<u32>,
-    search: u32,
+    stamp: u32,
     /// Depth-first search state of the cycle test: colour per node, and a stack.
     colour: Vec<u8>,
     stack: Vec<(usize, usize)>,
@@ -131,7 +124,8 @@ impl LapWorkspace {
         }
         let data = costs.data();
         for r in 0..n {
-            let (sink, min_val) = self.shortest_path(data, r, Target::AnyFree, INF)?;
+            let (u, v, row4col, active) = (&self.u, &self.v, &self.row4col, &self.col_active);
+            let (sink, min_val) = self.sp.run(data, u, v, row4col, active, r, Target::AnyFree, INF)?;
             self.update_duals(r, min_val);
             self.augment(r, sink);
         }
@@ -142,6 +136,11 @@ impl LapWorkspace {
     /// The column of each row in the last solution.
     pub fn row_to_col(&self) -> &[usize] {
         &self.col4row
+    }
+
+    /// The row of each column in the last solution (`usize::MAX` for none).
+    pub(crate) fn col_owners(&self) -> &[usize] {
+        &self.row4col
     }
 
     /// The row assigned to column `c` in the last solution, if any.
@@ -178,21 +177,21 @@ impl LapWorkspace {
     /// ones: each search writes `shortest` and `path` before reading them, canonicalization
     /// sets `row_locked`, and `col_seen` is stamped with a fresh epoch per search.
     fn resize(&mut self, n: usize, m: usize) {
-        if (self.rows, self.cols) != (n, m) || self.shortest.len() != m {
+        if (self.rows, self.cols) != (n, m) || self.sp.shortest.len() != m {
             fill(&mut self.u, n, 0.0);
             fill(&mut self.v, m, 0.0);
             fill(&mut self.col4row, n, NONE);
             fill(&mut self.row4col, m, NONE);
             fill(&mut self.row_active, n, true);
             fill(&mut self.col_active, m, true);
-            fill(&mut self.shortest, m, INF);
-            fill(&mut self.path, m, NONE);
+            fill(&mut self.sp.shortest, m, INF);
+            fill(&mut self.sp.path, m, NONE);
             fill(&mut self.row_locked, n, false);
             fill(&mut self.col_parent, m, NONE);
             fill(&mut self.col_seen, m, 0);
             self.epoch = 0;
             fill(&mut self.row_stamp, n, 0);
-            self.search = 0;
+            self.stamp = 0;
         }
         self.rows = n;
         self.cols = m;
@@ -213,10 +212,12 @@ impl LapWorkspace {
         self.set_fixed(fixed_rows);
     }
 
-    /// Takes row `t`'s column `c0` away and finds the new optimum of the subproblem, whose
-    /// matrix `data` must already forbid `(t, c0)`; `false` if it is infeasible or would cost
-    /// more than `limit` above the current optimum (the search then stops as soon as it knows,
-    /// which is what makes hopeless Murty children cheap).
+    /// Takes row `t`'s column `c0` away from the solved problem `from`, with the rows flagged
+    /// in `fixed` (and their columns) no longer taking part, and finds the new optimum, which
+    /// the workspace then holds. `data` must already forbid `(t, c0)`. Fails when there is
+    /// none, or when it would cost more than `limit` above `from`'s (the search stops as soon
+    /// as it knows, which is what makes hopeless Murty children cheap). `from` is only read,
+    /// so a failed child costs its search and nothing else.
     ///
     /// Think of the rectangular problem as the square one with `m − n` dummy rows that cost
     /// zero everywhere, each holding one unassigned column (and `v = 0` there, so the dummies'
@@ -226,83 +227,56 @@ impl LapWorkspace {
     /// to any column `j` at reduced cost `−v_j`. All dummies are alike, so they are one "hub"
     /// node, expanded once. Without the hub the search would miss improvements such as another
     /// row moving into the freed `c0` while `t` takes an unassigned column.
-    pub(crate) fn reaugment(&mut self, data: &[f64], t: usize, limit: f64) -> bool {
-        let c0 = self.col4row[t];
-        self.col4row[t] = NONE;
-        self.row4col[c0] = NONE;
-        let Some((sink, min_val)) = self.shortest_path(data, t, Target::Column(c0), limit) else {
+    pub(crate) fn reaugment_from(&mut self, data: &[f64], from: Solved, fixed: &[bool], t: usize, limit: f64) -> bool {
+        let (n, m) = (from.row_to_col.len(), from.v.len());
+        self.resize(n, m);
+        self.col_active.fill(true);
+        for (r, (&c, &f)) in from.row_to_col.iter().zip(fixed).enumerate() {
+            self.row_active[r] = !f;
+            if f {
+                self.col_active[c] = false;
+            }
+        }
+        let c0 = from.row_to_col[t];
+        // The search never asks who holds c0: reaching it ends the search.
+        let found = self.sp.run(
+            data,
+            from.u,
+            from.v,
+            from.col_owner,
+            &self.col_active,
+            t,
+            Target::Column(c0),
+            limit,
+        );
+        let Some((sink, min_val)) = found else {
             return false;
         };
+        self.u.copy_from_slice(from.u);
+        self.v.copy_from_slice(from.v);
+        self.col4row.copy_from_slice(from.row_to_col);
+        self.row4col.copy_from_slice(from.col_owner);
+        self.col4row[t] = NONE;
+        self.row4col[c0] = NONE;
         self.update_duals(t, min_val);
         self.augment(t, sink);
         self.shifted = self.normalize();
         true
     }
 
-    /// Dijkstra over reduced costs from row `start` (unassigned) to `target`; returns the
-    /// column reached and its distance, or `None` when no such path exists or it is longer
-    /// than `limit`. On return, `shortest` and `path` hold the final distance and predecessor
-    /// of every scanned column.
-    fn shortest_path(&mut self, data: &[f64], start: usize, target: Target, limit: f64) -> Option<(usize, f64)> {
-        let m = self.cols;
-        self.frontier.reset(&self.col_active, &self.v);
-        self.scanned_rows.clear();
-        self.scanned_cols.clear();
-        self.hub_entry = NONE;
-        let mut min_val = 0.0;
-        let mut scan = Scan::Row(start);
-        loop {
-            let (lowest, mut best) = match scan {
-                Scan::Row(i) => self
-                    .frontier
-                    .relax_and_select(i, min_val - self.u[i], Some(&data[i * m..(i + 1) * m])),
-                Scan::Hub => self.frontier.relax_and_select(HUB, min_val, None),
-                Scan::Nothing => self.frontier.select(),
-            };
-            if best == NONE || lowest > limit {
-                return None;
-            }
-            // Among equals, the column that ends the search.
-            if let Target::Column(c0) = target {
-                if self.frontier.dist[c0] == lowest {
-                    best = c0;
-                }
-            }
-            if let Scan::Row(i) = scan {
-                self.scanned_rows.push(i);
-            }
-            min_val = lowest;
-            let j = best;
-            self.shortest[j] = lowest;
-            self.path[j] = self.frontier.take(j);
-            self.scanned_cols.push(j);
-            let owner = self.row4col[j];
-            scan = match target {
-                Target::AnyFree if owner == NONE => return Some((j, min_val)),
-                Target::Column(c0) if j == c0 => return Some((j, min_val)),
-                _ if owner != NONE => Scan::Row(owner),
-                // An unassigned column in a re-augmentation: its dummy row joins the search.
-                _ if self.hub_entry == NONE => {
-                    self.hub_entry = j;
-                    Scan::Hub
-                }
-                _ => Scan::Nothing,
-            };
-        }
-    }
-
     /// Dual update after a search that ended at distance `min_val`: keeps reduced costs
     /// non-negative and makes the new path's edges tight.
     fn update_duals(&mut self, start: usize, min_val: f64) {
-        for &i in &self.scanned_rows {
+        let sp = &self.sp;
+        for &i in &sp.scanned_rows {
             if i == start {
                 self.u[i] += min_val;
             } else {
-                self.u[i] += min_val - self.shortest[self.col4row[i]];
+                self.u[i] += min_val - sp.shortest[self.col4row[i]];
             }
         }
-        for &j in &self.scanned_cols {
-            self.v[j] -= min_val - self.shortest[j];
+        for &j in &sp.scanned_cols {
+            self.v[j] -= min_val - sp.shortest[j];
         }
     }
 
@@ -310,11 +284,11 @@ impl LapWorkspace {
     fn augment(&mut self, start: usize, sink: usize) {
         let mut j = sink;
         loop {
-            let i = self.path[j];
+            let i = self.sp.path[j];
             if i == HUB {
                 // A dummy row takes `j` (it becomes unassigned) and leaves `hub_entry`.
                 self.row4col[j] = NONE;
-                j = self.hub_entry;
+                j = self.sp.hub_entry;
                 continue;
             }
             self.row4col[j] = i;
@@ -364,7 +338,7 @@ impl LapWorkspace {
         self.settle();
     }
 
-    /// [`Self::canonicalize`] for a solution that one [`Self::reaugment`] made from another
+    /// [`Self::canonicalize`] for a solution that one [`Self::reaugment_from`] made from another
     /// whose tight edges were `before` (as [`Self::tight_rows`] returned them), `rescan` being
     /// the rows that search scanned, or `None` if it shifted every dual. A row the search did
     /// not scan kept its dual, and the scanned columns' duals only fell, so none of its reduced
@@ -383,13 +357,13 @@ impl LapWorkspace {
             self.canonicalize(data, tol, source);
             return;
         };
-        self.search = self.search.wrapping_add(1);
-        if self.search == 0 {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
             self.row_stamp.iter_mut().for_each(|s| *s = 0);
-            self.search = 1;
+            self.stamp = 1;
         }
         for &r in rescan {
-            self.row_stamp[r] = self.search;
+            self.row_stamp[r] = self.stamp;
         }
         let m = self.cols;
         let (u, v, col_active) = (&self.u, &self.v, &self.col_active);
@@ -402,7 +376,7 @@ impl LapWorkspace {
                 continue;
             }
             let (row, u) = (&data[r * m..(r + 1) * m], u[r]);
-            if self.row_stamp[r] == self.search {
+            if self.row_stamp[r] == self.stamp {
                 push_tight(out, row, u, v, col_active, tol, source, r);
             } else {
                 let old = &before.cols[before.start[r]..before.start[r + 1]];
@@ -417,16 +391,9 @@ impl LapWorkspace {
         self.settle();
     }
 
-    /// The rows the last [`Self::reaugment`] scanned, or `None` if it shifted every dual.
+    /// The rows the last [`Self::reaugment_from`] scanned, or `None` if it shifted every dual.
     pub(crate) fn reaugmented_rows(&self) -> Option<&[usize]> {
-        (!self.shifted).then_some(&self.scanned_rows[..])
-    }
-
-    /// Puts back row `t`'s column `c0` after a [`Self::reaugment`] that failed, which leaves
-    /// the workspace as loaded.
-    pub(crate) fn undo_failed_reaugment(&mut self, t: usize, c0: usize) {
-        self.col4row[t] = c0;
-        self.row4col[c0] = t;
+        (!self.shifted).then_some(&self.sp.scanned_rows[..])
     }
 
     /// Makes the rows flagged in `fixed_rows`, and their columns, the ones not taking part
@@ -442,7 +409,7 @@ impl LapWorkspace {
     }
 
     /// The tight edges of each row of the last solution, own column included (valid after
-    /// [`Self::canonicalize`] or [`Self::canonicalize_after_reaugment`]).
+    /// [`Self::canonicalize`] or [`Self::canonicalize_from`]).
     pub(crate) fn tight_rows(&self) -> RowListsRef<'_> {
         RowListsRef {
             start: &self.tight.start[..=self.rows],
@@ -667,6 +634,96 @@ impl RowLists {
     pub(crate) fn row(&self, r: usize) -> &[usize] {
         &self.cols[self.start[r]..self.start[r + 1]]
     }
+}
+
+/// The scratch of one shortest-path search, apart from the solution it searches (which
+/// [`LapWorkspace::reaugment_from`] only borrows).
+#[derive(Clone, Debug, Default)]
+struct Dijkstra {
+    frontier: Frontier,
+    /// Final distance and predecessor of each column scanned by the last search.
+    shortest: Vec<f64>,
+    path: Vec<usize>,
+    scanned_rows: Vec<usize>,
+    scanned_cols: Vec<usize>,
+    /// The first unassigned column a re-augmenting search reached (whose dummy row the hub is).
+    hub_entry: usize,
+}
+
+impl Dijkstra {
+    /// Dijkstra over reduced costs `data − u − v` from row `start` (unassigned) to `target`,
+    /// through the columns flagged in `active` (`row4col` giving each one's row); returns the
+    /// column reached and its distance, or `None` when no path exists or it is longer than
+    /// `limit`. On return, `shortest` and `path` hold the final distance and predecessor of
+    /// every scanned column.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        data: &[f64],
+        u: &[f64],
+        v: &[f64],
+        row4col: &[usize],
+        active: &[bool],
+        start: usize,
+        target: Target,
+        limit: f64,
+    ) -> Option<(usize, f64)> {
+        let m = v.len();
+        self.frontier.reset(active, v);
+        self.scanned_rows.clear();
+        self.scanned_cols.clear();
+        self.hub_entry = NONE;
+        let mut min_val = 0.0;
+        let mut scan = Scan::Row(start);
+        loop {
+            let (lowest, mut best) = match scan {
+                Scan::Row(i) => self
+                    .frontier
+                    .relax_and_select(i, min_val - u[i], Some(&data[i * m..(i + 1) * m])),
+                Scan::Hub => self.frontier.relax_and_select(HUB, min_val, None),
+                Scan::Nothing => self.frontier.select(),
+            };
+            if best == NONE || lowest > limit {
+                return None;
+            }
+            // Among equals, the column that ends the search.
+            if let Target::Column(c0) = target {
+                if self.frontier.dist[c0] == lowest {
+                    best = c0;
+                }
+            }
+            if let Scan::Row(i) = scan {
+                self.scanned_rows.push(i);
+            }
+            min_val = lowest;
+            let j = best;
+            self.shortest[j] = lowest;
+            self.path[j] = self.frontier.take(j);
+            self.scanned_cols.push(j);
+            let owner = row4col[j];
+            scan = match target {
+                Target::AnyFree if owner == NONE => return Some((j, min_val)),
+                Target::Column(c0) if j == c0 => return Some((j, min_val)),
+                _ if owner != NONE => Scan::Row(owner),
+                // An unassigned column in a re-augmentation: its dummy row joins the search.
+                _ if self.hub_entry == NONE => {
+                    self.hub_entry = j;
+                    Scan::Hub
+                }
+                _ => Scan::Nothing,
+            };
+        }
+    }
+}
+
+/// A solved problem as [`LapWorkspace::reaugment_from`] starts from: duals, and the
+/// assignment both ways (`col_owner[j]` the row of column `j`, or none).
+#[derive(Clone, Copy)]
+pub(crate) struct Solved<'a> {
+    pub u: &'a [f64],
+    pub v: &'a [f64],
+    pub row_to_col: &'a [usize],
+    pub col_owner: &'a [usize],
 }
 
 /// A borrowed [`RowLists`]: row `r` is `cols[start[r]..start[r + 1]]`.

@@ -30,7 +30,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use super::kernels;
-use super::lap::{LapWorkspace, RowLists, RowListsRef, TightEdges};
+use super::lap::{LapWorkspace, RowLists, RowListsRef, Solved, TightEdges};
 use super::matrix::{tie_tolerance, Assignment, CostMatrix};
 
 /// Up to `k` assignments of `costs`, the cheapest first, each distinct: exactly the first `k`
@@ -70,6 +70,8 @@ pub(crate) struct MurtyWorkspace {
     /// and which rows it fixes (`n`). Its forbidden pairs, the rows its re-augmentation
     /// scanned and its tight edges are runs of the next four.
     sol_cols: Vec<usize>,
+    /// The row of each column (`m` per node).
+    sol_owner: Vec<usize>,
     sol_u: Vec<f64>,
     sol_v: Vec<f64>,
     fixed: Vec<bool>,
@@ -146,8 +148,14 @@ struct Expanded {
 
 #[derive(Clone, Copy)]
 enum Kind {
-    /// A child not solved yet; its key is a lower bound of its cost.
-    Pending { parent: usize, pos: usize },
+    /// A child not solved yet; its key is a lower bound of its cost: at first from the
+    /// freed row's `slack` alone, then (`tight`) from the way into the freed column too.
+    Pending {
+        parent: usize,
+        pos: usize,
+        slack: f64,
+        tight: bool,
+    },
     /// A solved child whose optimum is not yet made the lexicographically smallest; its key
     /// is a lower bound of that one's cost.
     Unsettled(usize),
@@ -207,7 +215,11 @@ impl MurtyWorkspace {
         let nodes = 3 * k.min(1 << 12) + 8;
         self.nodes.clear();
         self.nodes.reserve(nodes);
-        for (buf, len) in [(&mut self.sol_cols, n), (&mut self.scanned, n)] {
+        for (buf, len) in [
+            (&mut self.sol_cols, n),
+            (&mut self.scanned, n),
+            (&mut self.sol_owner, m),
+        ] {
             buf.clear();
             buf.reserve(nodes * len);
         }
@@ -254,11 +266,36 @@ impl Murty<'_> {
         let mut out = Vec::with_capacity(self.k);
         while let Some(item) = self.pop() {
             match item.kind {
-                Kind::Pending { parent, pos } => {
+                Kind::Pending {
+                    parent,
+                    pos,
+                    slack,
+                    tight,
+                } => {
                     // A child dearer than the k-th cheapest node found cannot be reported.
                     let worst = self.worst_needed();
                     if item.key > ordered_bits(worst) {
                         continue;
+                    }
+                    if !tight {
+                        // Its bound was the freed row's slack alone: add the way into the freed
+                        // column, and wait if that puts it behind the next entry.
+                        let cost = self.ws.nodes[self.ws.expanded[parent].node].cost;
+                        let bound = slack + self.entry_slack(parent, pos);
+                        let key = cost + bound.max(0.0) - self.margin;
+                        let front = self.ws.queue.first().map_or(u64::MAX, |e| e.key);
+                        if ordered_bits(key) > front {
+                            let kind = Kind::Pending {
+                                parent,
+                                pos,
+                                slack: bound,
+                                tight: true,
+                            };
+                            if key <= worst {
+                                self.push(key, kind);
+                            }
+                            continue;
+                        }
                     }
                     if let Some(node) = self.solve_child(parent, pos, worst) {
                         self.push(self.ws.nodes[node].cost, Kind::Unsettled(node));
@@ -308,6 +345,7 @@ impl Murty<'_> {
         let ws = &mut *self.ws;
         let id = ws.nodes.len();
         ws.sol_cols.extend_from_slice(ws.lap.row_to_col());
+        ws.sol_owner.extend_from_slice(ws.lap.col_owners());
         ws.sol_u.extend_from_slice(ws.lap.row_duals());
         ws.sol_v.extend_from_slice(ws.lap.col_duals());
         ws.fixed.extend_from_slice(&ws.child_fixed);
@@ -381,6 +419,7 @@ impl Murty<'_> {
         ws.lap.canonicalize_from(&ws.work, self.tol, source, before, rescan);
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
         ws.sol_cols[node * n..(node + 1) * n].copy_from_slice(ws.lap.row_to_col());
+        ws.sol_owner[node * m..(node + 1) * m].copy_from_slice(ws.lap.col_owners());
         let cost = self.costs.assignment_cost(ws.lap.row_to_col());
         ws.nodes[node].cost = cost;
         self.keep_tight(node);
@@ -389,12 +428,9 @@ impl Murty<'_> {
 
     /// Queues the children partitioning `node`'s subproblem minus its own assignment.
     ///
-    /// Child `pos` forbids row `t = order[pos]` its column `c0` and fixes `order[..pos]`, so
-    /// its optimum is the parent's plus a shortest alternating path from `t` to `c0` in reduced
-    /// costs (all non-negative). The path leaves `t` by an edge other than `(t, c0)` and enters
-    /// `c0` from another row still free, or from the dummy rows of the unassigned columns at
-    /// `−v[c0]`: two distinct edges, so the cheapest of each kind add up to a lower bound.
-    /// Children whose bound is already above the k-th cheapest node are not queued at all.
+    /// Child `pos` forbids row `t = order[pos]` its column `c0` and fixes `order[..pos]`. Its
+    /// first bound is the parent's cost plus `t`'s slack; children whose bound is already
+    /// above the k-th cheapest node are not queued at all.
     fn expand(&mut self, node: usize) {
         let (n, m) = (self.n, self.m);
         let worst = self.worst_needed();
@@ -428,7 +464,6 @@ impl Murty<'_> {
         let cost = ws.nodes[node].cost;
         // How far above `cost` a child may be bounded and still matter.
         let room = worst - cost + self.margin;
-        let dummies = m > n;
         for pos in 0..ws.ranked.len() {
             let (mut s, t, at) = ws.ranked[pos];
             let c0 = cols[t];
@@ -437,22 +472,15 @@ impl Murty<'_> {
                 if ws.pen[at] == f64::INFINITY {
                     s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
                 }
-                let mut into = if dummies { -v[c0] } else { f64::INFINITY };
-                for &(_, i, _) in &ws.ranked[pos + 1..] {
-                    let x = ws.work[i * m + c0] - u[i] - v[c0];
-                    into = if x < into { x } else { into };
-                }
-                let bound = s + into;
-                if bound <= room {
-                    let key = cost + bound.max(0.0) - self.margin;
-                    push(
-                        &mut ws.queue,
-                        &ws.sol_cols,
-                        n,
-                        &mut self.next_seq,
-                        key,
-                        Kind::Pending { parent, pos },
-                    );
+                if s <= room {
+                    let key = cost + s.max(0.0) - self.margin;
+                    let kind = Kind::Pending {
+                        parent,
+                        pos,
+                        slack: s,
+                        tight: false,
+                    };
+                    push(&mut ws.queue, &ws.sol_cols, n, &mut self.next_seq, key, kind);
                 }
             }
             ws.pen[c0] = f64::INFINITY;
@@ -460,8 +488,32 @@ impl Murty<'_> {
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
     }
 
-    /// Solves child `pos` of expanded node `parent`, starting from the parent's solution;
-    /// `None` when it is infeasible or dearer than `worst`. The child is stored unsettled.
+    /// How much entering child `pos`'s freed column `c0` costs at least, in its parent's
+    /// reduced costs: the child's optimum is the parent's plus a shortest alternating path
+    /// from `t` to `c0` (all reduced costs non-negative), which leaves `t` by an edge other
+    /// than `(t, c0)` (the slack) and enters `c0` from a row still free or, at `−v[c0]`, from
+    /// the dummy rows of the unassigned columns: two distinct edges, so the two bounds add.
+    /// (Forbidden pairs are not skipped, which only lowers the bound.)
+    fn entry_slack(&self, parent: usize, pos: usize) -> f64 {
+        let (n, m) = (self.n, self.m);
+        let ws = &*self.ws;
+        let Expanded {
+            node: p,
+            order: (os, ol),
+        } = ws.expanded[parent];
+        let (u, v) = (&ws.sol_u[p * n..(p + 1) * n], &ws.sol_v[p * m..(p + 1) * m]);
+        let c0 = ws.sol_cols[p * n + ws.orders[os + pos]];
+        let data = self.costs.data();
+        let mut into = if m > n { -v[c0] } else { f64::INFINITY };
+        for &i in &ws.orders[os + pos + 1..os + ol] {
+            let x = data[i * m + c0] - u[i] - v[c0];
+            into = if x < into { x } else { into };
+        }
+        into
+    }
+
+    /// Solves child `pos` of expanded node `parent`, starting from the parent's solution, and
+    /// stores it unsettled; `None` if it is infeasible or dearer than `worst`.
     fn solve_child(&mut self, parent: usize, pos: usize, worst: f64) -> Option<usize> {
         let (n, m) = (self.n, self.m);
         let ws = &mut *self.ws;
@@ -481,19 +533,20 @@ impl Murty<'_> {
         let inherited = ws.forbidden[fs..fs + fl].iter().filter(|&&(r, _)| !ws.child_fixed[r]);
         ws.child_forbidden.extend(inherited);
         ws.child_forbidden.push((t, c0));
-        let fixed = std::mem::take(&mut ws.child_fixed);
-        Self::load(ws, p, n, m, &fixed);
-        ws.child_fixed = fixed;
         forbid(&mut ws.work, m, &ws.child_forbidden);
         // How much dearer than its parent the child may be and still matter.
         let limit = worst - ws.nodes[p].cost + self.margin;
-        let feasible = ws.lap.reaugment(&ws.work, t, limit);
+        let from = Solved {
+            u: &ws.sol_u[p * n..(p + 1) * n],
+            v: &ws.sol_v[p * m..(p + 1) * m],
+            row_to_col: &ws.sol_cols[p * n..(p + 1) * n],
+            col_owner: &ws.sol_owner[p * m..(p + 1) * m],
+        };
+        let found = ws.lap.reaugment_from(&ws.work, from, &ws.child_fixed, t, limit);
         restore(&mut ws.work, self.costs, &ws.child_forbidden);
-        if !feasible {
-            ws.lap.undo_failed_reaugment(t, c0);
+        if !found {
             return None;
         }
-        ws.loaded = None;
         let found = self.costs.assignment_cost(ws.lap.row_to_col());
         if found - self.margin > worst {
             return None;
