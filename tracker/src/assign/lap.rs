@@ -93,6 +93,8 @@ pub struct LapWorkspace {
     tight: RowLists,
     /// The largest finite magnitude of the last matrix solved (what the tie tolerance scales).
     scale: f64,
+    /// Whether the last canonicalization found a cycle of tight edges.
+    tied: bool,
     /// Whether the last re-augmentation shifted every dual (see `normalize`).
     shifted: bool,
     /// Per row, the canonicalization that last searched it in full (`stamp` is the current one).
@@ -335,7 +337,7 @@ impl LapWorkspace {
     /// The duals do not change, so the tight edges are listed once up front.
     pub(crate) fn canonicalize(&mut self, data: &[f64], tol: f64, source: TightEdges) {
         self.list_tight_edges(data, tol, source);
-        self.settle();
+        self.settle(None);
     }
 
     /// [`Self::canonicalize`] for a solution that one [`Self::reaugment_from`] made from another
@@ -352,6 +354,7 @@ impl LapWorkspace {
         source: TightEdges,
         before: RowListsRef,
         rescan: Option<&[usize]>,
+        before_tied: bool,
     ) {
         let Some(rescan) = rescan else {
             self.canonicalize(data, tol, source);
@@ -388,7 +391,15 @@ impl LapWorkspace {
             }
         }
         push_hub(out, v, col_active, tol);
-        self.settle();
+        // Without a cycle before, one now must pass through a row whose tight edges or
+        // column the search changed (the others' arcs were all there before), or the hub.
+        self.settle((!before_tied).then_some(rescan));
+    }
+
+    /// Whether the last canonicalization found ties (a cycle of tight edges; see
+    /// [`Self::settle`]) — if not, the optimum was unique up to the tolerance.
+    pub(crate) fn tied(&self) -> bool {
+        self.tied
     }
 
     /// The rows the last [`Self::reaugment_from`] scanned, or `None` if it shifted every dual.
@@ -421,8 +432,12 @@ impl LapWorkspace {
     /// alternating cycle of tight edges, which in the directed graph "row → holder of a tight
     /// column" is a cycle; without one (the rule unless costs tie) nothing can move, and one
     /// depth-first pass proves it instead of a search per tight edge.
-    fn settle(&mut self) {
-        if !self.has_tight_cycle() {
+    ///
+    /// When every cycle is known to pass through one of `roots` (or the hub), the search
+    /// starts from those only.
+    fn settle(&mut self, roots: Option<&[usize]>) {
+        self.tied = self.has_tight_cycle(roots);
+        if !self.tied {
             return;
         }
         for r in 0..self.rows {
@@ -450,73 +465,34 @@ impl LapWorkspace {
     /// Whether the graph on rows and the hub (node `rows`), with an arc from each row to the
     /// holder of each of its other tight columns (the hub for an unassigned one) and from the
     /// hub to the holder of each hub-tight column, has a directed cycle.
-    fn has_tight_cycle(&mut self) -> bool {
-        const NEW: u8 = 0;
-        const OPEN: u8 = 1;
-        const DONE: u8 = 2;
-        let (n, hub) = (self.rows, self.rows);
-        let (start, cols) = (&self.tight.start[..n + 2], &self.tight.cols[..]);
-        let (col4row, row4col) = (&self.col4row[..n], &self.row4col[..]);
-        self.colour.clear();
+    fn has_tight_cycle(&mut self, roots: Option<&[usize]>) -> bool {
+        let n = self.rows;
+        let graph = TightGraph {
+            start: &self.tight.start[..n + 2],
+            cols: &self.tight.cols,
+            col4row: &self.col4row[..n],
+            row4col: &self.row4col,
+        };
+        let colour = &mut self.colour;
+        colour.clear();
         // Rows whose only tight edge is their own have no arc, so lie on no cycle; nor does
         // the hub when no column is free, since only free columns lead to it.
-        self.colour.extend((0..n).map(|r| {
-            let own = &cols[start[r]..start[r + 1]];
-            if own.len() > 1 || own.len() == 1 && own[0] != col4row[r] {
+        colour.extend((0..n).map(|r| {
+            let own = &graph.cols[graph.start[r]..graph.start[r + 1]];
+            if own.len() > 1 || own.len() == 1 && own[0] != graph.col4row[r] {
                 NEW
             } else {
                 DONE
             }
         }));
-        self.colour.push(if self.cols > n { NEW } else { DONE });
-        let colour = &mut self.colour;
-        let stack = &mut self.stack;
-        for root in 0..=hub {
-            if colour[root] != NEW {
-                continue;
-            }
-            colour[root] = OPEN;
-            stack.clear();
-            stack.push((root, start[root]));
-            while let Some(top) = stack.last_mut() {
-                let (node, end) = (top.0, start[top.0 + 1]);
-                let mut next = NONE;
-                while top.1 < end {
-                    let j = cols[top.1];
-                    top.1 += 1;
-                    let holder = row4col[j];
-                    let target = if node == hub {
-                        holder
-                    } else if j == col4row[node] {
-                        continue;
-                    } else if holder == NONE {
-                        hub
-                    } else {
-                        holder
-                    };
-                    // A free column in the hub's list: the dummies swap among themselves.
-                    if target == NONE {
-                        continue;
-                    }
-                    match colour[target] {
-                        OPEN => return true,
-                        NEW => {
-                            next = target;
-                            break;
-                        }
-                        _ => {}
-                    }
-                }
-                if next == NONE {
-                    colour[node] = DONE;
-                    stack.pop();
-                } else {
-                    colour[next] = OPEN;
-                    stack.push((next, start[next]));
-                }
-            }
+        colour.push(if self.cols > n { NEW } else { DONE });
+        match roots {
+            Some(roots) => roots
+                .iter()
+                .chain(&[n])
+                .any(|&root| graph.cycle_from(root, colour, &mut self.stack)),
+            None => (0..=n).any(|root| graph.cycle_from(root, colour, &mut self.stack)),
         }
-        false
     }
 
     /// Lists the tight edges between active rows and columns in `tight` (rows, then the hub
@@ -724,6 +700,71 @@ pub(crate) struct Solved<'a> {
     pub v: &'a [f64],
     pub row_to_col: &'a [usize],
     pub col_owner: &'a [usize],
+}
+
+/// Colours of the depth-first search for cycles: not reached, on the current path, finished.
+const NEW: u8 = 0;
+const OPEN: u8 = 1;
+const DONE: u8 = 2;
+
+/// The graph of [`LapWorkspace::has_tight_cycle`], over the listed tight edges (rows, then
+/// the hub as node `rows`).
+struct TightGraph<'a> {
+    start: &'a [usize],
+    cols: &'a [usize],
+    col4row: &'a [usize],
+    row4col: &'a [usize],
+}
+
+impl TightGraph<'_> {
+    /// Depth-first search from `root` unless already reached: whether it closes a cycle.
+    fn cycle_from(&self, root: usize, colour: &mut [u8], stack: &mut Vec<(usize, usize)>) -> bool {
+        let hub = self.col4row.len();
+        if colour[root] != NEW {
+            return false;
+        }
+        colour[root] = OPEN;
+        stack.clear();
+        stack.push((root, self.start[root]));
+        while let Some(top) = stack.last_mut() {
+            let (node, end) = (top.0, self.start[top.0 + 1]);
+            let mut next = NONE;
+            while top.1 < end {
+                let j = self.cols[top.1];
+                top.1 += 1;
+                let holder = self.row4col[j];
+                let target = if node == hub {
+                    holder
+                } else if j == self.col4row[node] {
+                    continue;
+                } else if holder == NONE {
+                    hub
+                } else {
+                    holder
+                };
+                // A free column in the hub's list: the dummies swap among themselves.
+                if target == NONE {
+                    continue;
+                }
+                match colour[target] {
+                    OPEN => return true,
+                    NEW => {
+                        next = target;
+                        break;
+                    }
+                    _ => {}
+                }
+            }
+            if next == NONE {
+                colour[node] = DONE;
+                stack.pop();
+            } else {
+                colour[next] = OPEN;
+                stack.push((next, self.start[next]));
+            }
+        }
+        false
+    }
 }
 
 /// A borrowed [`RowLists`]: row `r` is `cols[start[r]..start[r + 1]]`.

@@ -134,8 +134,10 @@ struct Node {
     /// The rows its re-augmentation scanned, `scanned[start..start + len]`; `None` if that
     /// shifted every dual.
     scanned: Option<(usize, usize)>,
-    /// Once settled: where its tight edges start in `tight_start` and `tight_cols`.
+    /// Once settled: where its tight edges start in `tight_start` and `tight_cols`, and
+    /// whether they have a cycle (it has tied optima).
     tight: (usize, usize),
+    tied: bool,
 }
 
 /// A reported node, kept as the parent of its children.
@@ -362,6 +364,7 @@ impl Murty<'_> {
             forbidden: (start, ws.child_forbidden.len()),
             scanned,
             tight: (usize::MAX, usize::MAX),
+            tied: true,
         });
         ws.cheapest.push(TotalF64(most));
         if ws.cheapest.len() > self.k {
@@ -375,6 +378,7 @@ impl Murty<'_> {
         let ws = &mut *self.ws;
         let tight = ws.lap.tight_rows();
         ws.nodes[node].tight = (ws.tight_start.len(), ws.tight_cols.len());
+        ws.nodes[node].tied = ws.lap.tied();
         ws.tight_start.extend_from_slice(tight.start);
         ws.tight_cols.extend_from_slice(&tight.cols[..tight.start[self.n]]);
     }
@@ -405,7 +409,8 @@ impl Murty<'_> {
         ws.child_fixed = fixed;
         let (fs, fl) = ws.nodes[node].forbidden;
         forbid(&mut ws.work, m, &ws.forbidden[fs..fs + fl]);
-        let (ts, tc) = ws.nodes[ws.nodes[node].parent].tight;
+        let parent = &ws.nodes[ws.nodes[node].parent];
+        let ((ts, tc), parent_tied) = (parent.tight, parent.tied);
         let before = RowListsRef {
             start: &ws.tight_start[ts..ts + n + 1],
             cols: &ws.tight_cols[tc..],
@@ -416,7 +421,8 @@ impl Murty<'_> {
         } else {
             TightEdges::Among(&ws.finite)
         };
-        ws.lap.canonicalize_from(&ws.work, self.tol, source, before, rescan);
+        ws.lap
+            .canonicalize_from(&ws.work, self.tol, source, before, rescan, parent_tied);
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
         ws.sol_cols[node * n..(node + 1) * n].copy_from_slice(ws.lap.row_to_col());
         ws.sol_owner[node * m..(node + 1) * m].copy_from_slice(ws.lap.col_owners());
