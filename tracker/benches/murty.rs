@@ -2,13 +2,15 @@
 //! (`murty_k_best`) and the tracker's per-camera case, 4 best of 39 × (39 + 39) gated frames
 //! (`k_best`, through components). Prints the median and quartiles over all calls.
 //!
-//!   cargo bench -p trellis-tracker --bench murty -- [dense|tracker] [--reps N] [--seeds N]
+//!   cargo bench -p trellis-tracker --bench murty -- [dense|tracker] [--reps N] [--seeds N] [--raw]
 //!   cargo bench -p trellis-tracker --bench murty -- --dump DIR
 //!
 //! `--dump` writes the dense matrices (`dense50_s<seed>.f64`, row-major little-endian `f64`)
 //! and our 25 costs for each (`dense50_s<seed>.costs`, one per line), so another
 //! implementation can be timed on identical inputs and checked against the same answers; and
 //! both lists in full (`dense50_s<seed>.k25`, `tracker39_s<seed>.k4`), to compare builds.
+//! `--raw` prints every call's time (µs, one a line) instead of the summary, for pooling
+//! runs alternated with another build or implementation.
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -38,6 +40,14 @@ fn main() {
         }
         return;
     }
+    let raw = args.iter().any(|a| a == "--raw");
+    let report = |what: &str, t: &[f64], inputs: u64| {
+        if raw {
+            t.iter().for_each(|x| println!("{x:.3}"));
+        } else {
+            report(what, t, inputs);
+        }
+    };
     let which = args.iter().find(|a| !a.starts_with("--") && a.parse::<u64>().is_err());
     if which.is_none_or(|w| w == "dense") {
         let t = per_call(&dense, reps, |m| drop(black_box(murty_k_best(m, 25))));
