@@ -83,6 +83,9 @@ pub(crate) struct MurtyWorkspace {
     expanded: Vec<Expanded>,
     /// The partition orders of the expanded nodes, concatenated.
     orders: Vec<usize>,
+    /// The queued children of the expanded nodes, concatenated: per node, (key, position)
+    /// in increasing order of key.
+    children: Vec<(f64, usize)>,
     queue: Vec<Entry>,
     /// Upper bounds of the costs of the `k` cheapest nodes stored so far (a max-heap).
     cheapest: BinaryHeap<TotalF64>,
@@ -146,18 +149,18 @@ struct Expanded {
     /// The free rows in partition order, `orders[start..start + len]`: child `pos` fixes
     /// `order[..pos]` and forbids `order[pos]`'s column.
     order: (usize, usize),
+    /// Its children worth queueing, `children[next..end]` not yet in the queue: only the
+    /// cheapest of those is, so the queue holds one entry per expanded node, not one per
+    /// child.
+    next: usize,
+    end: usize,
 }
 
 #[derive(Clone, Copy)]
 enum Kind {
-    /// A child not solved yet; its key is a lower bound of its cost: at first from the
-    /// freed row's `slack` alone, then (`tight`) from the way into the freed column too.
-    Pending {
-        parent: usize,
-        pos: usize,
-        slack: f64,
-        tight: bool,
-    },
+    /// The cheapest child not yet solved of an expanded node; its key is a lower bound of
+    /// its cost.
+    Next(usize),
     /// A solved child whose optimum is not yet made the lexicographically smallest; its key
     /// is a lower bound of that one's cost.
     Unsettled(usize),
@@ -242,6 +245,8 @@ impl MurtyWorkspace {
         self.expanded.reserve(expanded);
         self.orders.clear();
         self.orders.reserve(expanded * n);
+        self.children.clear();
+        self.children.reserve(expanded * n);
         self.queue.clear();
         self.queue.reserve(expanded * n / 2);
         self.cheapest.clear();
@@ -268,37 +273,17 @@ impl Murty<'_> {
         let mut out = Vec::with_capacity(self.k);
         while let Some(item) = self.pop() {
             match item.kind {
-                Kind::Pending {
-                    parent,
-                    pos,
-                    slack,
-                    tight,
-                } => {
-                    // A child dearer than the k-th cheapest node found cannot be reported.
+                Kind::Next(parent) => {
+                    let e = &mut self.ws.expanded[parent];
+                    let pos = self.ws.children[e.next].1;
+                    e.next += 1;
+                    // A child dearer than the k-th cheapest node found cannot be reported,
+                    // nor can the ones after it.
                     let worst = self.worst_needed();
                     if item.key > ordered_bits(worst) {
                         continue;
                     }
-                    if !tight {
-                        // Its bound was the freed row's slack alone: add the way into the freed
-                        // column, and wait if that puts it behind the next entry.
-                        let cost = self.ws.nodes[self.ws.expanded[parent].node].cost;
-                        let bound = slack + self.entry_slack(parent, pos);
-                        let key = cost + bound.max(0.0) - self.margin;
-                        let front = self.ws.queue.first().map_or(u64::MAX, |e| e.key);
-                        if ordered_bits(key) > front {
-                            let kind = Kind::Pending {
-                                parent,
-                                pos,
-                                slack: bound,
-                                tight: true,
-                            };
-                            if key <= worst {
-                                self.push(key, kind);
-                            }
-                            continue;
-                        }
-                    }
+                    self.offer(parent, worst);
                     if let Some(node) = self.solve_child(parent, pos, worst) {
                         self.push(self.ws.nodes[node].cost, Kind::Unsettled(node));
                     }
@@ -466,10 +451,13 @@ impl Murty<'_> {
         ws.expanded.push(Expanded {
             node,
             order: (start, ws.ranked.len()),
+            next: 0,
+            end: 0,
         });
         let cost = ws.nodes[node].cost;
         // How far above `cost` a child may be bounded and still matter.
         let room = worst - cost + self.margin;
+        let first = ws.children.len();
         for pos in 0..ws.ranked.len() {
             let (mut s, t, at) = ws.ranked[pos];
             let c0 = cols[t];
@@ -479,43 +467,38 @@ impl Murty<'_> {
                     s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
                 }
                 if s <= room {
-                    let key = cost + s.max(0.0) - self.margin;
-                    let kind = Kind::Pending {
-                        parent,
-                        pos,
-                        slack: s,
-                        tight: false,
-                    };
-                    push(&mut ws.queue, &ws.sol_cols, n, &mut self.next_seq, key, kind);
+                    let s = s + entry_slack(&ws.work, m, u, v, c0, &ws.ranked[pos + 1..]);
+                    if s <= room {
+                        ws.children.push((cost + s.max(0.0) - self.margin, pos));
+                    }
                 }
             }
             ws.pen[c0] = f64::INFINITY;
         }
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
+        ws.children[first..].sort_unstable_by_key(|&(key, pos)| (ordered_bits(key), pos));
+        let e = ws.expanded.last_mut().expect("just pushed");
+        (e.next, e.end) = (first, ws.children.len());
+        self.offer(parent, worst);
     }
 
-    /// How much entering child `pos`'s freed column `c0` costs at least, in its parent's
-    /// reduced costs: the child's optimum is the parent's plus a shortest alternating path
-    /// from `t` to `c0` (all reduced costs non-negative), which leaves `t` by an edge other
-    /// than `(t, c0)` (the slack) and enters `c0` from a row still free or, at `−v[c0]`, from
-    /// the dummy rows of the unassigned columns: two distinct edges, so the two bounds add.
-    /// (Forbidden pairs are not skipped, which only lowers the bound.)
-    fn entry_slack(&self, parent: usize, pos: usize) -> f64 {
-        let (n, m) = (self.n, self.m);
-        let ws = &*self.ws;
-        let Expanded {
-            node: p,
-            order: (os, ol),
-        } = ws.expanded[parent];
-        let (u, v) = (&ws.sol_u[p * n..(p + 1) * n], &ws.sol_v[p * m..(p + 1) * m]);
-        let c0 = ws.sol_cols[p * n + ws.orders[os + pos]];
-        let data = self.costs.data();
-        let mut into = if m > n { -v[c0] } else { f64::INFINITY };
-        for &i in &ws.orders[os + pos + 1..os + ol] {
-            let x = data[i * m + c0] - u[i] - v[c0];
-            into = if x < into { x } else { into };
+    /// Queues the next child of expanded node `parent`, if it has one not dearer than `worst`.
+    fn offer(&mut self, parent: usize, worst: f64) {
+        let ws = &mut *self.ws;
+        let e = &ws.expanded[parent];
+        if e.next < e.end {
+            let key = ws.children[e.next].0;
+            if key <= worst {
+                push(
+                    &mut ws.queue,
+                    &ws.sol_cols,
+                    self.n,
+                    &mut self.next_seq,
+                    key,
+                    Kind::Next(parent),
+                );
+            }
         }
-        into
     }
 
     /// Solves child `pos` of expanded node `parent`, starting from the parent's solution, and
@@ -526,6 +509,7 @@ impl Murty<'_> {
         let Expanded {
             node: p,
             order: (os, _),
+            ..
         } = ws.expanded[parent];
         let order = &ws.orders[os..os + pos + 1];
         let t = order[pos];
@@ -636,6 +620,21 @@ fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, seq: &mut usize, key: 
         q.swap(i, parent);
         i = parent;
     }
+}
+
+/// How much entering a child's freed column `c0` costs at least, in its parent's reduced
+/// costs (`rest` holding the rows still free after the freed one): the child's optimum is
+/// the parent's plus a shortest alternating path from the freed row to `c0` (all reduced
+/// costs non-negative), which leaves that row by an edge other than the forbidden one (its
+/// slack) and enters `c0` from a row still free or, at `−v[c0]`, from the dummy rows of the
+/// unassigned columns: two distinct edges, so the two bounds add.
+fn entry_slack(work: &[f64], m: usize, u: &[f64], v: &[f64], c0: usize, rest: &[(f64, usize, usize)]) -> f64 {
+    let mut into = if m > u.len() { -v[c0] } else { f64::INFINITY };
+    for &(_, i, _) in rest {
+        let x = work[i * m + c0] - u[i] - v[c0];
+        into = if x < into { x } else { into };
+    }
+    into
 }
 
 /// Smallest reduced cost `row[j] − u − v[j]` over the columns `j ≠ own` with `pen[j] = −∞`
