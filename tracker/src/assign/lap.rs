@@ -402,9 +402,10 @@ impl LapWorkspace {
         self.tied
     }
 
-    /// The rows the last [`Self::reaugment_from`] scanned, or `None` if it shifted every dual.
-    pub(crate) fn reaugmented_rows(&self) -> Option<&[usize]> {
-        (!self.shifted).then_some(&self.sp.scanned_rows[..])
+    /// The rows and the columns the last [`Self::reaugment_from`] scanned (the only ones whose
+    /// duals it changed), or `None` if it shifted every dual.
+    pub(crate) fn reaugmented(&self) -> Option<(&[usize], &[usize])> {
+        (!self.shifted).then_some((&self.sp.scanned_rows[..], &self.sp.scanned_cols[..]))
     }
 
     /// Makes the rows flagged in `fixed_rows`, and their columns, the ones not taking part

@@ -83,16 +83,23 @@ pub(crate) struct MurtyWorkspace {
     expanded: Vec<Expanded>,
     /// The partition orders of the expanded nodes, concatenated.
     orders: Vec<usize>,
-    /// The queued children of the expanded nodes, concatenated: per node, (key, position)
-    /// in increasing order of key.
-    children: Vec<(f64, usize)>,
+    /// The queued children of the expanded nodes, concatenated: per node, key (as
+    /// [`ordered_bits`]) and position packed, in increasing order.
+    children: Vec<u128>,
+    expanded_slack: Vec<(f64, usize)>,
     queue: Vec<Entry>,
     /// Upper bounds of the costs of the `k` cheapest nodes stored so far (a max-heap).
     cheapest: BinaryHeap<TotalF64>,
     // Scratch for one expansion or child.
     pen: Vec<f64>,
-    /// Per free row of the node being expanded: its slack, the row, the column attaining it.
+    /// Per free row of the node being expanded: its slack, the row, the column attaining it;
+    /// in partition order, and by row; and the sort keys of the order.
     ranked: Vec<(f64, usize, usize)>,
+    slack_at: Vec<(f64, usize)>,
+    sort_keys: Vec<u128>,
+    /// Rows and columns the node being expanded was scanned on (all false in between).
+    row_mark: Vec<bool>,
+    col_mark: Vec<bool>,
     child_fixed: Vec<bool>,
     child_forbidden: Vec<(usize, usize)>,
 }
@@ -120,7 +127,7 @@ pub(crate) fn murty_k_best_in(costs: &CostMatrix, k: usize, ws: &mut MurtyWorksp
         next_seq: 0,
         ws,
     };
-    let root = murty.store(cost, cost, usize::MAX);
+    let root = murty.store(cost, cost, usize::MAX, usize::MAX);
     murty.keep_tight(root);
     murty.push(cost, Kind::Solved(root));
     murty.run()
@@ -134,9 +141,11 @@ struct Node {
     parent: usize,
     /// Its forbidden pairs: `forbidden[start..start + len]`.
     forbidden: (usize, usize),
-    /// The rows its re-augmentation scanned, `scanned[start..start + len]`; `None` if that
-    /// shifted every dual.
-    scanned: Option<(usize, usize)>,
+    /// The rows and then the columns its re-augmentation scanned, `scanned[start..]`, as
+    /// (start, rows, columns); `None` if that shifted every dual.
+    scanned: Option<(usize, usize, usize)>,
+    /// The expanded node it is a child of.
+    parent_expanded: usize,
     /// Once settled: where its tight edges start in `tight_start` and `tight_cols`, and
     /// whether they have a cycle (it has tied optima).
     tight: (usize, usize),
@@ -146,6 +155,9 @@ struct Node {
 /// A reported node, kept as the parent of its children.
 struct Expanded {
     node: usize,
+    /// Where the slack of each of its rows, and the column attaining it, start in
+    /// `expanded_slack` (`n` entries).
+    slack_at: usize,
     /// The free rows in partition order, `orders[start..start + len]`: child `pos` fixes
     /// `order[..pos]` and forbids `order[pos]`'s column.
     order: (usize, usize),
@@ -193,6 +205,11 @@ impl Ord for TotalF64 {
     fn cmp(&self, other: &Self) -> Ordering {
         self.0.total_cmp(&other.0)
     }
+}
+
+/// The inverse of [`ordered_bits`].
+fn from_ordered_bits(b: u64) -> f64 {
+    f64::from_bits(if b >> 63 == 1 { b & !(1 << 63) } else { !b })
 }
 
 /// `x` as an integer that orders like `f64::total_cmp`.
@@ -247,6 +264,8 @@ impl MurtyWorkspace {
         self.orders.reserve(expanded * n);
         self.children.clear();
         self.children.reserve(expanded * n);
+        self.expanded_slack.clear();
+        self.expanded_slack.reserve(expanded * n);
         self.queue.clear();
         self.queue.reserve(expanded * n / 2);
         self.cheapest.clear();
@@ -275,7 +294,7 @@ impl Murty<'_> {
             match item.kind {
                 Kind::Next(parent) => {
                     let e = &mut self.ws.expanded[parent];
-                    let pos = self.ws.children[e.next].1;
+                    let pos = self.ws.children[e.next] as u64 as usize;
                     e.next += 1;
                     // A child dearer than the k-th cheapest node found cannot be reported,
                     // nor can the ones after it.
@@ -325,10 +344,11 @@ impl Murty<'_> {
         &self.ws.sol_cols[node * self.n..(node + 1) * self.n]
     }
 
-    /// Stores the solution in `lap` as a new node re-augmented from `parent`, with cost (or a
-    /// lower bound) `cost` and an upper bound `most`, fixing the rows flagged in
-    /// `child_fixed` and forbidding `child_forbidden`.
-    fn store(&mut self, cost: f64, most: f64, parent: usize) -> usize {
+    /// Stores the solution in `lap` as a new node re-augmented from `parent` (a child of
+    /// expanded node `parent_expanded`), with cost (or a lower bound) `cost` and an upper
+    /// bound `most`, fixing the rows flagged in `child_fixed` and forbidding
+    /// `child_forbidden`.
+    fn store(&mut self, cost: f64, most: f64, parent: usize, parent_expanded: usize) -> usize {
         let ws = &mut *self.ws;
         let id = ws.nodes.len();
         ws.sol_cols.extend_from_slice(ws.lap.row_to_col());
@@ -338,14 +358,16 @@ impl Murty<'_> {
         ws.fixed.extend_from_slice(&ws.child_fixed);
         let start = ws.forbidden.len();
         ws.forbidden.extend_from_slice(&ws.child_forbidden);
-        let scanned = ws.lap.reaugmented_rows().map(|rows| {
+        let scanned = ws.lap.reaugmented().map(|(rows, cols)| {
             let s = ws.scanned.len();
             ws.scanned.extend_from_slice(rows);
-            (s, rows.len())
+            ws.scanned.extend_from_slice(cols);
+            (s, rows.len(), cols.len())
         });
         ws.nodes.push(Node {
             cost,
             parent,
+            parent_expanded,
             forbidden: (start, ws.child_forbidden.len()),
             scanned,
             tight: (usize::MAX, usize::MAX),
@@ -400,7 +422,7 @@ impl Murty<'_> {
             start: &ws.tight_start[ts..ts + n + 1],
             cols: &ws.tight_cols[tc..],
         };
-        let rescan = ws.nodes[node].scanned.map(|(s, l)| &ws.scanned[s..s + l]);
+        let rescan = ws.nodes[node].scanned.map(|(s, l, _)| &ws.scanned[s..s + l]);
         let source = if ws.dense {
             TightEdges::Dense
         } else {
@@ -437,19 +459,64 @@ impl Murty<'_> {
         for r in (0..n).filter(|&r| fixed[r]) {
             ws.pen[cols[r]] = f64::INFINITY;
         }
-        ws.ranked.clear();
+        // A row that this node's search did not scan, with its column unchanged, has the
+        // slack it had in the parent if the column attaining that is unscanned and still free:
+        // its reduced costs are the parent's on unscanned columns and higher on scanned ones.
+        let Node {
+            parent,
+            parent_expanded,
+            scanned,
+            ..
+        } = ws.nodes[node];
+        let known = scanned.filter(|_| parent_expanded != usize::MAX).map(|(s, lr, lc)| {
+            ws.row_mark.resize(n, false);
+            ws.col_mark.resize(m, false);
+            ws.scanned[s..s + lr].iter().for_each(|&r| ws.row_mark[r] = true);
+            ws.scanned[s + lr..s + lr + lc]
+                .iter()
+                .for_each(|&c| ws.col_mark[c] = true);
+            let e = &ws.expanded[parent_expanded];
+            (
+                &ws.expanded_slack[e.slack_at..e.slack_at + n],
+                &ws.sol_cols[parent * n..(parent + 1) * n],
+            )
+        });
+        ws.sort_keys.clear();
+        ws.slack_at.resize(n, (0.0, 0));
         for r in (0..n).filter(|&r| !fixed[r]) {
-            let (s, at) = row_slack(&ws.work[r * m..(r + 1) * m], u[r], v, &mut ws.pen, cols[r]);
-            ws.ranked.push((s, r, at));
+            let reuse = known.and_then(|(before, old_cols)| {
+                let (s, at) = before[r];
+                let still = s == f64::INFINITY || !ws.col_mark[at] && ws.pen[at] == f64::NEG_INFINITY;
+                (!ws.row_mark[r] && old_cols[r] == cols[r] && still).then_some((s, at))
+            });
+            let (s, at) = match reuse {
+                Some(known) => known,
+                None => row_slack(&ws.work[r * m..(r + 1) * m], u[r], v, &mut ws.pen, cols[r]),
+            };
+            ws.slack_at[r] = (s, at);
+            ws.sort_keys.push(u128::from(!ordered_bits(s)) << 64 | r as u128);
+        }
+        if let Some((s, lr, lc)) = scanned.filter(|_| known.is_some()) {
+            ws.scanned[s..s + lr].iter().for_each(|&r| ws.row_mark[r] = false);
+            ws.scanned[s + lr..s + lr + lc]
+                .iter()
+                .for_each(|&c| ws.col_mark[c] = false);
         }
         // Decreasing slack, then increasing row (a strict order, so unstable sorting is exact).
-        ws.ranked
-            .sort_unstable_by_key(|&(s, r, _)| (std::cmp::Reverse(ordered_bits(s)), r));
+        ws.sort_keys.sort_unstable();
+        ws.ranked.clear();
+        ws.ranked.extend(ws.sort_keys.iter().map(|&key| {
+            let r = key as u64 as usize;
+            (ws.slack_at[r].0, r, ws.slack_at[r].1)
+        }));
         let parent = ws.expanded.len();
         let start = ws.orders.len();
         ws.orders.extend(ws.ranked.iter().map(|&(_, r, _)| r));
+        let slack_at = ws.expanded_slack.len();
+        ws.expanded_slack.extend_from_slice(&ws.slack_at[..n]);
         ws.expanded.push(Expanded {
             node,
+            slack_at,
             order: (start, ws.ranked.len()),
             next: 0,
             end: 0,
@@ -469,14 +536,15 @@ impl Murty<'_> {
                 if s <= room {
                     let s = s + entry_slack(&ws.work, m, u, v, c0, &ws.ranked[pos + 1..]);
                     if s <= room {
-                        ws.children.push((cost + s.max(0.0) - self.margin, pos));
+                        let key = cost + s.max(0.0) - self.margin;
+                        ws.children.push(u128::from(ordered_bits(key)) << 64 | pos as u128);
                     }
                 }
             }
             ws.pen[c0] = f64::INFINITY;
         }
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
-        ws.children[first..].sort_unstable_by_key(|&(key, pos)| (ordered_bits(key), pos));
+        ws.children[first..].sort_unstable();
         let e = ws.expanded.last_mut().expect("just pushed");
         (e.next, e.end) = (first, ws.children.len());
         self.offer(parent, worst);
@@ -487,7 +555,7 @@ impl Murty<'_> {
         let ws = &mut *self.ws;
         let e = &ws.expanded[parent];
         if e.next < e.end {
-            let key = ws.children[e.next].0;
+            let key = from_ordered_bits((ws.children[e.next] >> 64) as u64);
             if key <= worst {
                 push(
                     &mut ws.queue,
@@ -541,7 +609,7 @@ impl Murty<'_> {
         if found - self.margin > worst {
             return None;
         }
-        let node = self.store(found - self.margin, found + self.margin, p);
+        let node = self.store(found - self.margin, found + self.margin, p, parent);
         self.ws.loaded = Some(node);
         Some(node)
     }
