@@ -125,12 +125,37 @@ impl LapWorkspace {
             return None;
         }
         let data = costs.data();
-        for r in 0..n {
+        // A row whose cheapest column no earlier row took takes it outright: with `u` that
+        // cost and `v = 0`, every reduced cost stays non-negative. The others are augmented
+        // one at a time.
+        let mut later = std::mem::take(&mut self.queue);
+        later.clear();
+        for (r, row) in data.chunks_exact(m.max(1)).take(n).enumerate() {
+            let mut best = (INF, NONE);
+            for (j, &c) in row.iter().enumerate() {
+                if c < best.0 {
+                    best = (c, j);
+                }
+            }
+            let (lo, j) = best;
+            if j != NONE && self.row4col[j] == NONE {
+                self.u[r] = lo;
+                self.col4row[r] = j;
+                self.row4col[j] = r;
+            } else {
+                later.push(r);
+            }
+        }
+        for &r in &later {
             let (u, v, row4col, active) = (&self.u, &self.v, &self.row4col, &self.col_active);
-            let (sink, min_val) = self.sp.run(data, u, v, row4col, active, r, Target::AnyFree, INF)?;
+            let Some((sink, min_val)) = self.sp.run(data, u, v, row4col, active, r, Target::AnyFree, INF) else {
+                self.queue = later;
+                return None;
+            };
             self.update_duals(r, min_val);
             self.augment(r, sink);
         }
+        self.queue = later;
         self.canonicalize(data, tie_tolerance(scale), TightEdges::Dense);
         Some(costs.assignment_cost(&self.col4row))
     }
