@@ -38,47 +38,113 @@ impl Component {
 /// The components containing at least one row, ordered by their first row. Columns with no
 /// finite entry belong to none (no assignment can use them).
 pub fn components(costs: &CostMatrix) -> Vec<Component> {
-    let (n, m) = (costs.rows(), costs.cols());
-    // Union-find over rows 0..n and columns n..n+m.
-    let mut parent: Vec<usize> = (0..n + m).collect();
-    fn find(parent: &mut [usize], mut x: usize) -> usize {
-        while parent[x] != x {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        x
+    let mut split = Split::default();
+    split.run(costs);
+    (0..split.len())
+        .map(|i| Component {
+            rows: split.rows(i).to_vec(),
+            cols: split.cols(i).to_vec(),
+        })
+        .collect()
+}
+
+/// The components of a matrix as flat lists (component `i`'s rows are
+/// `rows[row_start[i]..row_start[i + 1]]`, likewise its columns), with the buffers kept
+/// between calls.
+#[derive(Default)]
+struct Split {
+    parent: Vec<usize>,
+    /// The component of each row, and of each column (`usize::MAX` for none).
+    row_comp: Vec<usize>,
+    col_comp: Vec<usize>,
+    rows: Vec<usize>,
+    row_start: Vec<usize>,
+    cols: Vec<usize>,
+    col_start: Vec<usize>,
+}
+
+impl Split {
+    fn len(&self) -> usize {
+        self.row_start.len() - 1
     }
-    for r in 0..n {
-        for (c, &cost) in costs.row(r).iter().enumerate() {
-            if cost < f64::INFINITY {
-                let (a, b) = (find(&mut parent, r), find(&mut parent, n + c));
-                if a != b {
-                    // Keep the smaller index as root: a row's root is then a row.
-                    parent[a.max(b)] = a.min(b);
+
+    fn rows(&self, i: usize) -> &[usize] {
+        &self.rows[self.row_start[i]..self.row_start[i + 1]]
+    }
+
+    fn cols(&self, i: usize) -> &[usize] {
+        &self.cols[self.col_start[i]..self.col_start[i + 1]]
+    }
+
+    fn run(&mut self, costs: &CostMatrix) {
+        let (n, m) = (costs.rows(), costs.cols());
+        // Union-find over rows 0..n and columns n..n+m.
+        let parent = &mut self.parent;
+        parent.clear();
+        parent.extend(0..n + m);
+        fn find(parent: &mut [usize], mut x: usize) -> usize {
+            while parent[x] != x {
+                parent[x] = parent[parent[x]];
+                x = parent[x];
+            }
+            x
+        }
+        for r in 0..n {
+            for (c, &cost) in costs.row(r).iter().enumerate() {
+                if cost < f64::INFINITY {
+                    let (a, b) = (find(parent, r), find(parent, n + c));
+                    if a != b {
+                        // Keep the smaller index as root: a row's root is then a row.
+                        parent[a.max(b)] = a.min(b);
+                    }
                 }
             }
         }
-    }
-    let mut slot = vec![usize::MAX; n];
-    let mut out: Vec<Component> = Vec::new();
-    for r in 0..n {
-        let root = find(&mut parent, r);
-        if slot[root] == usize::MAX {
-            slot[root] = out.len();
-            out.push(Component {
-                rows: Vec::new(),
-                cols: Vec::new(),
-            });
+        // Components numbered by first row; rows and columns listed in increasing order.
+        self.row_comp.clear();
+        self.row_comp.resize(n, usize::MAX);
+        let mut count = 0;
+        for r in 0..n {
+            let root = find(parent, r);
+            if self.row_comp[root] == usize::MAX {
+                self.row_comp[root] = count;
+                count += 1;
+            }
+            self.row_comp[r] = self.row_comp[root];
         }
-        out[slot[root]].rows.push(r);
+        self.col_comp.clear();
+        self.col_comp.extend((0..m).map(|c| {
+            let root = find(parent, n + c);
+            if root < n {
+                self.row_comp[root]
+            } else {
+                usize::MAX
+            }
+        }));
+        group(&self.row_comp, count, &mut self.rows, &mut self.row_start);
+        group(&self.col_comp, count, &mut self.cols, &mut self.col_start);
     }
-    for c in 0..m {
-        let root = find(&mut parent, n + c);
-        if root < n {
-            out[slot[root]].cols.push(c);
+}
+
+/// Lists the indices of `of` by group (`usize::MAX`: none), each group in increasing order.
+fn group(of: &[usize], count: usize, out: &mut Vec<usize>, start: &mut Vec<usize>) {
+    start.clear();
+    start.resize(count + 2, 0);
+    for &g in of.iter().filter(|&&g| g != usize::MAX) {
+        start[g + 2] += 1;
+    }
+    for g in 2..count + 2 {
+        start[g] += start[g - 1];
+    }
+    out.clear();
+    out.resize(start[count + 1], 0);
+    for (i, &g) in of.iter().enumerate() {
+        if g != usize::MAX {
+            out[start[g + 1]] = i;
+            start[g + 1] += 1;
         }
     }
-    out
+    start.pop();
 }
 
 /// The `k` best assignments of `costs`, identical to [`murty_k_best`] on the whole matrix
@@ -86,51 +152,85 @@ pub fn components(costs: &CostMatrix) -> Vec<Component> {
 /// ranking each component separately and merging. Panics on NaN or −∞ entries.
 pub fn k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
     costs.check_entries();
-    let comps = components(costs);
-    if k == 0 || comps.len() <= 1 {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut scratch) => k_best_in(costs, k, &mut scratch),
+        Err(_) => k_best_in(costs, k, &mut Scratch::default()),
+    })
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
+/// The buffers of [`k_best`], one set per thread.
+#[derive(Default)]
+struct Scratch {
+    split: Split,
+    lists: Lists,
+    enumeration: Enumeration,
+    comp_of_row: Vec<(usize, usize)>,
+}
+
+fn k_best_in(costs: &CostMatrix, k: usize, scratch: &mut Scratch) -> Vec<Assignment> {
+    let Scratch {
+        split,
+        lists,
+        enumeration,
+        comp_of_row,
+    } = scratch;
+    split.run(costs);
+    let count = split.len();
+    if k == 0 || count <= 1 {
         return murty_k_best(costs, k);
     }
-    if comps.iter().any(|c| c.cols.len() < c.rows.len()) {
+    if (0..count).any(|i| split.cols(i).len() < split.rows(i).len()) {
         return Vec::new();
     }
-    let mut lists: Vec<Vec<Assignment>> = Vec::with_capacity(comps.len());
+    lists.clear();
     let feasible = with_workspace(|ws| {
-        for comp in &comps {
-            let sub = comp.submatrix(costs);
+        for i in 0..count {
+            let (rows, cols) = (split.rows(i), split.cols(i));
+            let before = lists.cost.len();
+            lists.start.push(before);
+            lists.col_start.push(lists.cols.len());
             // Most components are a marker or two with a few choices each: listing all their
             // assignments is far cheaper than setting up Murty's method.
-            let list = match enumerate_small(&sub, 8 * k.max(4)) {
-                Some(mut all) => {
-                    all.truncate(k);
-                    all
+            if !enumeration.rank(costs, rows, cols, 8 * k.max(4), k, lists) {
+                let sub = CostMatrix::from_fn(rows.len(), cols.len(), |r, c| costs.get(rows[r], cols[c]));
+                for a in murty_k_best_in(&sub, k, ws) {
+                    lists.cost.push(a.cost);
+                    lists.cols.extend(a.row_to_col.iter().map(|&c| cols[c]));
                 }
-                None => murty_k_best_in(&sub, k, ws),
-            };
-            if list.is_empty() {
+            }
+            if lists.cost.len() == before {
                 return false;
             }
-            lists.push(list);
         }
         true
     });
     if !feasible {
         return Vec::new();
     }
-    let cost_lists: Vec<Vec<f64>> = lists.iter().map(|l| l.iter().map(|a| a.cost).collect()).collect();
+    lists.start.push(lists.cost.len());
+    let cost_lists: Vec<&[f64]> = lists.start.windows(2).map(|w| &lists.cost[w[0]..w[1]]).collect();
     // Ties are broken by the whole row_to_col, compared over the rows of the components
     // combined so far. Each component's list is in (cost, row_to_col) order and keeps the
     // relative order of its rows and columns, so this is the order the merge requires.
-    let mut comp_of_row = vec![(0, 0); costs.rows()];
-    for (ci, comp) in comps.iter().enumerate() {
-        for (local, &r) in comp.rows.iter().enumerate() {
-            comp_of_row[r] = (ci, local);
+    comp_of_row.clear();
+    comp_of_row.resize(costs.rows(), (0, 0));
+    for i in 0..count {
+        for (local, &r) in split.rows(i).iter().enumerate() {
+            comp_of_row[r] = (i, local);
         }
     }
+    let col = |i: usize, idx: usize, local: usize| {
+        let n = split.row_start[i + 1] - split.row_start[i];
+        lists.cols[lists.col_start[i] + idx * n + local]
+    };
     let tie = |a: &[usize], b: &[usize]| {
-        for &(ci, local) in &comp_of_row {
-            if ci < a.len() {
-                let ca = lists[ci][a[ci]].row_to_col[local];
-                let cb = lists[ci][b[ci]].row_to_col[local];
+        for &(i, local) in comp_of_row.iter() {
+            if i < a.len() {
+                let (ca, cb) = (col(i, a[i], local), col(i, b[i], local));
                 if ca != cb {
                     return ca.cmp(&cb);
                 }
@@ -142,9 +242,9 @@ pub fn k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
         .into_iter()
         .map(|(_, tuple)| {
             let mut row_to_col = vec![0; costs.rows()];
-            for ((comp, list), &idx) in comps.iter().zip(&lists).zip(&tuple) {
-                for (local_row, &local_col) in list[idx].row_to_col.iter().enumerate() {
-                    row_to_col[comp.rows[local_row]] = comp.cols[local_col];
+            for (i, &idx) in tuple.iter().enumerate() {
+                for (local, &r) in split.rows(i).iter().enumerate() {
+                    row_to_col[r] = col(i, idx, local);
                 }
             }
             Assignment {
@@ -159,49 +259,112 @@ pub fn k_best(costs: &CostMatrix, k: usize) -> Vec<Assignment> {
     out
 }
 
-/// Every assignment of `costs`, ranked by cost then `row_to_col`, when the product of the
-/// rows' numbers of finite entries (a bound on their count) is at most `limit`.
-fn enumerate_small(costs: &CostMatrix, limit: usize) -> Option<Vec<Assignment>> {
-    let options: Vec<Vec<usize>> = (0..costs.rows())
-        .map(|r| (0..costs.cols()).filter(|&c| costs.is_allowed(r, c)).collect())
-        .collect();
-    options.iter().try_fold(1usize, |product, o| {
-        product.checked_mul(o.len()).filter(|&p| p <= limit)
-    })?;
-    fn extend(
+/// The ranked lists of all components, flat: component `ci`'s entries are
+/// `cost[start[ci]..start[ci + 1]]`, and from `cols[col_start[ci]]` on, entry by entry, the
+/// global column of each of its rows (so no assignment is allocated on its own).
+#[derive(Default)]
+struct Lists {
+    cost: Vec<f64>,
+    cols: Vec<usize>,
+    start: Vec<usize>,
+    col_start: Vec<usize>,
+}
+
+impl Lists {
+    fn clear(&mut self) {
+        self.cost.clear();
+        self.cols.clear();
+        self.start.clear();
+        self.col_start.clear();
+    }
+}
+
+/// Scratch for listing the assignments of small components.
+#[derive(Default)]
+struct Enumeration {
+    /// Each row's allowed columns, flat (`options[opt_start[i]..opt_start[i + 1]]`).
+    options: Vec<usize>,
+    opt_start: Vec<usize>,
+    used: Vec<bool>,
+    partial: Vec<usize>,
+    /// Every assignment found: its cost and its columns (one per row of the component).
+    found_cost: Vec<f64>,
+    found_cols: Vec<usize>,
+    order: Vec<usize>,
+}
+
+impl Enumeration {
+    /// Appends the (at most) `k` best assignments of the component of `costs` with these
+    /// `rows` and `cols` to `lists`,
+    /// ranked by cost and then columns, by listing them all, unless the product of its rows'
+    /// numbers of allowed columns (a bound on their count) is above `limit`: then `false`.
+    /// Costs are summed in row order, as the component's own matrix would sum them.
+    fn rank(
+        &mut self,
         costs: &CostMatrix,
-        options: &[Vec<usize>],
-        partial: &mut Vec<usize>,
-        used: &mut [bool],
-        out: &mut Vec<Assignment>,
-    ) {
-        let Some(choices) = options.get(partial.len()) else {
-            out.push(Assignment {
-                cost: costs.assignment_cost(partial),
-                row_to_col: partial.clone(),
-            });
+        rows: &[usize],
+        cols: &[usize],
+        limit: usize,
+        k: usize,
+        lists: &mut Lists,
+    ) -> bool {
+        self.options.clear();
+        self.opt_start.clear();
+        let mut product = 1usize;
+        for &r in rows {
+            self.opt_start.push(self.options.len());
+            let row = costs.row(r);
+            self.options
+                .extend(cols.iter().copied().filter(|&c| row[c] < f64::INFINITY));
+            let count = self.options.len() - self.opt_start.last().copied().unwrap_or(0);
+            match product.checked_mul(count).filter(|&p| p <= limit) {
+                Some(p) => product = p,
+                None => return false,
+            }
+        }
+        self.opt_start.push(self.options.len());
+        self.used.clear();
+        self.used.resize(costs.cols(), false);
+        self.partial.clear();
+        self.found_cost.clear();
+        self.found_cols.clear();
+        self.extend(costs, rows, 0.0);
+        let n = rows.len();
+        let (cost, cols) = (&self.found_cost, &self.found_cols);
+        self.order.clear();
+        self.order.extend(0..cost.len());
+        self.order.sort_unstable_by(|&a, &b| {
+            cost[a]
+                .total_cmp(&cost[b])
+                .then_with(|| cols[a * n..(a + 1) * n].cmp(&cols[b * n..(b + 1) * n]))
+        });
+        for &a in self.order.iter().take(k) {
+            lists.cost.push(cost[a]);
+            lists.cols.extend_from_slice(&cols[a * n..(a + 1) * n]);
+        }
+        true
+    }
+
+    /// Completes `partial` (the columns of the first rows, costing `sum`) in every way.
+    fn extend(&mut self, costs: &CostMatrix, rows: &[usize], sum: f64) {
+        let depth = self.partial.len();
+        if depth == rows.len() {
+            self.found_cost.push(sum);
+            self.found_cols.extend_from_slice(&self.partial);
             return;
-        };
-        for &c in choices {
-            if !used[c] {
-                used[c] = true;
-                partial.push(c);
-                extend(costs, options, partial, used, out);
-                partial.pop();
-                used[c] = false;
+        }
+        let row = costs.row(rows[depth]);
+        for e in self.opt_start[depth]..self.opt_start[depth + 1] {
+            let c = self.options[e];
+            if !self.used[c] {
+                self.used[c] = true;
+                self.partial.push(c);
+                self.extend(costs, rows, sum + row[c]);
+                self.partial.pop();
+                self.used[c] = false;
             }
         }
     }
-    let mut out = Vec::new();
-    extend(
-        costs,
-        &options,
-        &mut Vec::with_capacity(costs.rows()),
-        &mut vec![false; costs.cols()],
-        &mut out,
-    );
-    out.sort_by(Assignment::rank_cmp);
-    Some(out)
 }
 
 #[cfg(test)]
