@@ -863,10 +863,13 @@ impl Frontier {
         self.dist.clear();
         self.dist
             .extend(active.iter().map(|&on| if on { INF } else { f64::NAN }));
-        fill(&mut self.pred, v.len(), NONE);
+        // A predecessor is only read once its column has a finite distance, so was set.
+        self.pred.resize(v.len(), NONE);
         self.neg_v.clear();
         self.neg_v.extend(v.iter().map(|&x| -x));
-        fill(&mut self.zeros, v.len(), 0.0);
+        if self.zeros.len() != v.len() {
+            fill(&mut self.zeros, v.len(), 0.0);
+        }
     }
 
     /// Marks column `j` scanned and returns its predecessor.
