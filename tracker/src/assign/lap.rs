@@ -7,19 +7,23 @@
 //! (markers × detections-plus-"missed" columns): solving the rectangular problem directly
 //! avoids padding it to a square with `Q` dummy rows.
 //!
-//! The solver grows the assignment one row at a time; each row costs one Dijkstra search over
-//! reduced costs `c_ij − u_i − v_j`, which the dual variables `u` (rows) and `v` (columns) keep
-//! non-negative. The duals are returned with the solution because they are a certificate of
-//! optimality (`u_i + v_j <= c_ij` on every finite entry with equality on the assigned ones,
-//! `v_j <= 0`, and `v_j = 0` on unassigned columns) and because they make re-solving after a
-//! small change cheap: Murty's k-best method ([`super::murty`]) starts each subproblem from its
+//! The solver first gives each row whose cheapest column is still free that column, then
+//! grows the assignment one row at a time; each row costs one Dijkstra search over reduced
+//! costs `c_ij − u_i − v_j`, which the dual variables `u` (rows) and `v` (columns) keep
+//! non-negative; a search step is one pass over a row, four columns at a time (`kernels`).
+//! The duals are returned with the solution because they are a certificate of optimality
+//! (`u_i + v_j <= c_ij` on every finite entry with equality on the assigned ones, `v_j <= 0`,
+//! and `v_j = 0` on unassigned columns) and because they make re-solving after a small change
+//! cheap: Murty's k-best method ([`super::murty`]) starts each subproblem from its
 //! parent's duals and re-augments the single row the partition frees, instead of starting from
 //! scratch. That re-augmentation is the same Dijkstra search with one extra node standing for
 //! the implicit dummy rows of the square problem (see `LapWorkspace::reaugment_from`).
 //!
 //! Among several optimal assignments the solver returns the lexicographically smallest
 //! `row_to_col` (a final pass over the zero-reduced-cost edges), so the answer is a function of
-//! the matrix alone and k-best lists can break cost ties deterministically.
+//! the matrix alone and k-best lists can break cost ties deterministically. The pass first
+//! looks for a cycle of tight edges, without which the optimum is unique, and after a
+//! re-augmentation it re-examines only the rows the search changed.
 //!
 //! [`LapWorkspace`] keeps every buffer between calls, so repeated solves do not allocate.
 

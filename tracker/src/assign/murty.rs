@@ -1,5 +1,5 @@
 //! The k best assignments by Murty's partitioning, with the speed-ups of Miller, Stone & Cox
-//! (1997, "Optimizing Murty's ranked assignment method").
+//! (1997, "Optimizing Murty's ranked assignment method") and a few more.
 //!
 //! A multiple hypothesis tracker needs not just the best data association of a frame but the
 //! k best, each becoming a hypothesis. Murty's method keeps a set of disjoint subproblems
@@ -11,13 +11,25 @@
 //! The speed-ups:
 //! * A child is solved from its parent's dual variables and assignment: its only change is
 //!   the one newly forbidden pair, so removing that pair and re-augmenting the freed row (one
-//!   shortest path, `LapWorkspace::reaugment`) gives its optimum, instead of a full solve.
-//! * Children are not solved when created. Each enters the priority queue with a cheap lower
-//!   bound (parent cost plus the smallest reduced cost of the freed row's other columns) and
-//!   is solved only when that bound reaches the front; most are never solved at all.
-//! * The rows are partitioned in decreasing order of that bound: the first children, which
-//!   fix the fewest rows and so are the largest subproblems, are the ones least likely to be
-//!   needed, and every later child fixes progressively more rows.
+//!   shortest path, `LapWorkspace::reaugment_from`) gives its optimum, instead of a full
+//!   solve. The search reads the parent's stored solution in place; only a child it finds
+//!   is copied.
+//! * Children are not solved when created. Each gets a lower bound: the parent's cost plus
+//!   the freed row's slack (its smallest reduced cost elsewhere) plus the cheapest way into
+//!   the freed column, two distinct edges of the augmenting path. An expanded node keeps its
+//!   children sorted by bound and only the cheapest unsolved one waits in the queue; a child
+//!   is solved when its bound reaches the front, and most never are.
+//! * The rows are partitioned in decreasing order of slack: the first children, which fix
+//!   the fewest rows and so are the largest subproblems, are the ones least likely to be
+//!   needed, and every later child fixes progressively more rows. A node reuses its
+//!   parent's slack for each row its search left alone.
+//! * Nothing dearer than needed is solved: the k cheapest nodes found so far bound the k-th
+//!   assignment of the output, so a child bounded above that is dropped, and a search stops
+//!   as soon as its distance passes it.
+//! * Breaking ties (below) is left until a solved child reaches the front, keyed meanwhile
+//!   by a lower bound of its cost, and then checks only what the search changed.
+//! * No allocation per node: solutions, duals and lists live in flat arrays, in a workspace
+//!   kept per thread.
 //!
 //! Ties: each subproblem's solution is its lexicographically smallest optimum, and the queue
 //! orders by (cost, `row_to_col`), so the output is exactly the first k of all feasible
@@ -289,7 +301,7 @@ struct Murty<'a> {
 
 impl Murty<'_> {
     fn run(&mut self) -> Vec<Assignment> {
-        let mut out = Vec::with_capacity(self.k);
+        let mut out = Vec::with_capacity(self.k.min(1 << 12));
         while let Some(item) = self.pop() {
             match item.kind {
                 Kind::Next(parent) => {
