@@ -75,7 +75,7 @@ fn main() {
     );
     println!(
         "  25 best of 50×50 (Murty): {:.0} µs",
-        time(20, &mut || drop(murty_k_best(&m50, 25)))
+        time(200, &mut || drop(murty_k_best(&m50, 25)))
     );
     println!(
         "  tracker frame 15×(20+15), J = 10, components + Murty: {:.1} µs",
