@@ -806,6 +806,26 @@ mod tests {
         assert!(long_lists > 60, "too few long lists ({long_lists})");
     }
 
+    /// The thread's workspace, reused across matrices of changing shapes and densities,
+    /// against a fresh one per call. Fails if any buffer carries state from one run into the
+    /// next (marks not cleared, scratch sized for another shape, a stale loaded node).
+    #[test]
+    fn reused_workspace_gives_the_same_lists_as_fresh_ones() {
+        let mut rng = SplitMix64::new(17);
+        for i in 0..120 {
+            let rows = 1 + rng.below(16);
+            let cols = rows + rng.below(9);
+            let costs = match i % 3 {
+                0 => random_matrix(&mut rng, rows, cols, 0.0, false),
+                1 => random_matrix(&mut rng, rows, cols, 0.4, i % 2 == 0),
+                _ => tracker_frame(rows, cols - rows, rng.next_u64()),
+            };
+            let k = [1, 3, 25, 70][i % 4];
+            let fresh = murty_k_best_in(&costs, k, &mut MurtyWorkspace::default());
+            assert_eq!(murty_k_best(&costs, k), fresh, "case {i} ({rows}×{cols}, k={k})");
+        }
+    }
+
     #[test]
     fn integer_ties_are_ranked_exactly_like_the_enumeration() {
         let mut rng = SplitMix64::new(12);
