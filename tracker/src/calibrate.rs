@@ -282,6 +282,70 @@ pub fn calibrate(
     start: &BodyShape,
     cfg: &CalibrationConfig,
 ) -> BodyShape {
+    fit_shape(nominal, rig, samples, start, cfg).shape
+}
+
+/// A prior std at or below this holds its parameters (a fit of fewer parameters).
+pub const HELD: f64 = 1e-5;
+
+impl CalibrationConfig {
+    /// The fit of the overall scale alone (segments and markers held).
+    pub fn scale_only(&self) -> CalibrationConfig {
+        CalibrationConfig {
+            segment_sd: HELD / 10.0,
+            offset_sd_m: HELD / 10.0,
+            ..*self
+        }
+    }
+
+    /// The fit of the scale and the segments (markers held).
+    pub fn without_markers(&self) -> CalibrationConfig {
+        CalibrationConfig {
+            offset_sd_m: HELD / 10.0,
+            ..*self
+        }
+    }
+}
+
+/// A fit of the shape and what it says about itself.
+#[derive(Clone, Debug)]
+pub struct ShapeFitResult {
+    /// The fitted shape.
+    pub shape: BodyShape,
+    /// How much better (nats: half the drop of Σ whitened residual², Huber-weighted) the
+    /// samples fit the new shape than the start's, poses re-solved for each.
+    pub improvement: f64,
+    /// Number of shape parameters fitted (the degrees of freedom of that improvement).
+    pub parameters: usize,
+    /// Posterior std (m) of a marker's offset, averaged over the markers and axes: how well
+    /// the samples pin the fitted markers down.
+    pub marker_sd_m: f64,
+}
+
+impl ShapeFitResult {
+    /// Whether this fit improves on `simpler` (a fit with fewer free parameters, or `None`:
+    /// the start's shape) by more than fitting noise would: twice the gain exceeds the 99.9%
+    /// point of χ² with as many degrees of freedom as the extra parameters (k + 3√(2k), the
+    /// normal approximation). A body that already fits gains only noise from extra
+    /// parameters, so the simpler shape stands.
+    pub fn beats(&self, simpler: Option<&ShapeFitResult>) -> bool {
+        let (gain, k) = match simpler {
+            Some(s) => (self.improvement - s.improvement, self.parameters.saturating_sub(s.parameters)),
+            None => (self.improvement, self.parameters),
+        };
+        let k = k as f64;
+        k > 0.0 && 2.0 * gain > k + 3.0 * (2.0 * k).sqrt()
+    }
+}
+
+/// [`calibrate`], with the fit's improvement and uncertainty.
+pub fn fit_shape(
+    nominal: &Subject,
+    rig: &Rig,
+    samples: &mut [Sample],
+    start: &BodyShape,
+    cfg: &CalibrationConfig,
+) -> ShapeFitResult {
     let layout = Layout::new(nominal);
     let sd = layout.prior_sd(cfg);
     let mut theta = layout.vector(start);
@@ -289,13 +353,39 @@ pub fn calibrate(
         sigma_px: cfg.sigma_px,
         ..SolverConfig::default()
     };
+    let data_cost = |theta: &DVector<f64>, samples: &[Sample]| {
+        let r = residuals(&layout.shape(theta, nominal).apply(nominal), rig, samples, cfg.sigma_px);
+        robust_cost(&r, &DVector::zeros(0), &DVector::zeros(0), cfg.huber_sigma)
+    };
     solve_poses(&layout.shape(&theta, nominal).apply(nominal), rig, samples, &solver_cfg);
+    let before = data_cost(&theta, samples);
+    let mut hessian = None;
     for _ in 0..cfg.rounds {
-        if !joint_step(nominal, rig, samples, &layout, &mut theta, &sd, cfg) {
+        let (taken, h) = joint_step(nominal, rig, samples, &layout, &mut theta, &sd, cfg);
+        hessian = h.or(hessian);
+        if !taken {
             break;
         }
     }
-    layout.shape(&theta, nominal)
+    let after = data_cost(&theta, samples);
+    let nseg = 1 + layout.segments.len();
+    let marker_sd_m = hessian
+        .and_then(|h| h.cholesky())
+        .map(|c| {
+            let cov = c.inverse();
+            let n = 3 * layout.markers;
+            ((0..n).map(|i| cov[(nseg + i, nseg + i)]).sum::<f64>() / n as f64).sqrt()
+        })
+        .unwrap_or(cfg.offset_sd_m);
+    // Parameters held by a prior far tighter than the data could move them do not count.
+    let free = 1 + if cfg.segment_sd > HELD { layout.segments.len() } else { 0 }
+        + if cfg.offset_sd_m > HELD { 3 * layout.markers } else { 0 };
+    ShapeFitResult {
+        shape: layout.shape(&theta, nominal),
+        improvement: before - after,
+        parameters: free,
+        marker_sd_m,
+    }
 }
 
 /// Each sample's pose solved for `subject`, from its current pose, with a weak prior there so
@@ -336,7 +426,7 @@ fn robust_cost(r: &[f64], theta: &DVector<f64>, sd: &DVector<f64>, k: f64) -> f6
 /// parameter, one per axis for all marker offsets at once (each offset moves only its own
 /// marker), one kinematics pass per frame and tangent dof for the poses — the poses eliminated
 /// frame by frame (Schur complement), the step halved until the robust cost decreases.
-/// Returns whether a step was taken.
+/// Returns whether a step was taken, and the reduced (shape) Hessian it was taken with.
 fn joint_step(
     nominal: &Subject,
     rig: &Rig,
@@ -345,7 +435,7 @@ fn joint_step(
     theta: &mut DVector<f64>,
     sd: &DVector<f64>,
     cfg: &CalibrationConfig,
-) -> bool {
+) -> (bool, Option<DMatrix<f64>>) {
     let n = layout.len();
     let h = 1e-6;
     let subject = layout.shape(theta, nominal).apply(nominal);
@@ -426,7 +516,7 @@ fn joint_step(
         hred += jtf.transpose() * DMatrix::from_fn(rows, n, |i, j| wf[i] * jtf[(i, j)]);
         gred += jtf.transpose() * &wr;
         let Some(chol) = a.cholesky() else {
-            return false;
+            return (false, None);
         };
         let ainv_b = chol.solve(&b);
         let ainv_g = chol.solve(&g);
@@ -435,8 +525,8 @@ fn joint_step(
         frame_blocks.push((ainv_b, ainv_g));
         row += rows;
     }
-    let Some(dtheta) = hred.cholesky().map(|c| -c.solve(&gred)) else {
-        return false;
+    let Some(dtheta) = hred.clone().cholesky().map(|c| -c.solve(&gred)) else {
+        return (false, None);
     };
     let dq: Vec<DVector<f64>> = frame_blocks.iter().map(|(ab, ag)| -(ag + ab * &dtheta)).collect();
     let c0 = robust_cost(&r0, theta, sd, cfg.huber_sigma);
@@ -460,11 +550,11 @@ fn joint_step(
         if robust_cost(&eval(&t, &trial), &t, sd, cfg.huber_sigma) < c0 {
             *theta = t;
             samples.clone_from_slice(&trial);
-            return true;
+            return (true, Some(hred));
         }
         alpha *= 0.5;
     }
-    false
+    (false, Some(hred))
 }
 
 #[cfg(test)]

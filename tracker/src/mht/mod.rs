@@ -58,6 +58,9 @@ pub mod trellis;
 /// Scales of the current body estimate that the first start-up tries (people differ from the
 /// nominal model by about ±10% in stature).
 const STARTUP_SCALES: [f64; 3] = [0.9, 1.0, 1.1];
+/// Half the 99.9% point of χ² with one degree of freedom (nats): what a scale fitted to one
+/// frame must gain over the current one to replace it.
+const SCALE_TEST_NATS: f64 = 5.4;
 
 /// Per-frame counters for the bench's timing breakdown (seconds, summed over threads).
 #[derive(Clone, Copy, Debug, Default)]
@@ -305,6 +308,14 @@ impl Tracker {
                 break;
             }
             try_shape(self, next, &mut tried);
+        }
+        // The current estimate (tried second, at factor 1) stands unless another scale explains
+        // the frame better by more than a one-parameter fit of noise would (the 99.9% point of
+        // χ²₁ / 2: a likelihood-ratio test, as for the shape fits).
+        let incumbent = tried.iter().find(|t| t.1 == base).map(|t| t.0);
+        let best = tried.iter().map(|t| t.0).fold(f64::NEG_INFINITY, f64::max);
+        if let Some(i) = incumbent.filter(|&i| best - i < SCALE_TEST_NATS) {
+            tried.retain(|t| t.0 == i);
         }
         let Some((_, keep, q, obs)) = tried.into_iter().max_by(|a, b| a.0.total_cmp(&b.0)) else {
             self.shape.set(base.clone());

@@ -14,7 +14,7 @@
 //!
 //! After a fit the tracker's body is rebuilt; the hypotheses keep their poses (the next solve
 //! adapts them), and the calibrated body is what the results are written with.
-use crate::calibrate::{calibrate, excess_spread, BodyShape, CalibrationConfig, Sample};
+use crate::calibrate::{calibrate, excess_spread, fit_shape, BodyShape, Sample, ShapeFitResult};
 use crate::config::ShapeConfig;
 use crate::solver::Observation;
 use trellis_model::{Rig, Subject};
@@ -75,11 +75,7 @@ impl ShapeFit {
         if obs.len() < self.cfg.min_detections {
             return None;
         }
-        let held = CalibrationConfig {
-            segment_sd: 1e-6,
-            offset_sd_m: 1e-6,
-            ..self.cfg.fit
-        };
+        let held = self.cfg.fit.scale_only();
         let mut one = [Sample {
             qpos: qpos.to_vec(),
             obs,
@@ -138,11 +134,27 @@ impl ShapeFit {
         if self.samples.len() < due {
             return None;
         }
-        self.shape = calibrate(&self.nominal, rig, &mut self.samples, &self.shape, &self.cfg.fit);
         self.fits += 1;
+        // Nested shapes — the scale, then the segments, then the markers — each kept only
+        // when it explains the frames better than fitting noise would (a likelihood-ratio
+        // test): an exact body keeps its shape, a taller one gets its scale.
+        let mut best: Option<(ShapeFitResult, Vec<Sample>)> = None;
+        for cfg in [self.cfg.fit.scale_only(), self.cfg.fit.without_markers(), self.cfg.fit] {
+            let mut trial = self.samples.clone();
+            let fit = fit_shape(&self.nominal, rig, &mut trial, &self.shape, &cfg);
+            if fit.beats(best.as_ref().map(|b| &b.0)) {
+                best = Some((fit, trial));
+            }
+        }
+        // The body already fits: extra parameters would only fit the noise.
+        let (fit, samples) = best?;
+        self.samples = samples;
+        self.shape = fit.shape.clone();
         let subject = self.shape.compiled(&self.nominal);
-        let dof = self.samples.len() * subject.nv + 1 + self.shape.segments.len() + 3 * subject.n_markers();
+        let dof = self.samples.len() * subject.nv + fit.parameters;
         let left = excess_spread(&subject, rig, &self.samples, self.cfg.fit.sigma_px, dof);
-        Some((subject, left.clamp(0.0, self.cfg.uncalibrated_sd_m)))
+        // What the fit leaves, and how well it knows the markers.
+        let spread = left.hypot(fit.marker_sd_m);
+        Some((subject, spread.clamp(0.0, self.cfg.uncalibrated_sd_m)))
     }
 }
