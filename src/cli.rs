@@ -11,8 +11,9 @@ use trellis_model::Staging;
 use trellis_sim::render::write_camera_image;
 use trellis_sim::simulate::simulate_with_images;
 use trellis_sim::{simulate as run_simulation, Overrides, Scene};
-use trellis_tracker::run::{track_sequence, TrackRun};
-use trellis_tracker::TrackerConfig;
+use trellis_tracker::labeller3d::Labeller3dConfig;
+use trellis_tracker::run::{track_sequence, track_sequence_3d, TrackRun};
+use trellis_tracker::{TrackerConfig, TrackerKind};
 
 #[derive(Args)]
 pub struct SimulateArgs {
@@ -169,6 +170,8 @@ pub fn print_summary(seq: &Sequence, out: &Path, secs: f64) {
     );
 }
 
+/// Which tracker `trellis track` runs.
+
 #[derive(Args)]
 pub struct TrackArgs {
     /// Sequence folder (only its observations/ are read).
@@ -176,6 +179,14 @@ pub struct TrackArgs {
     /// Result folder: labels.csv, pose.csv, markers.c3d, summary.json.
     #[arg(long)]
     pub out: PathBuf,
+    /// The tracker: `mht` (I and J below), `sht` (I = J = 1, every other mechanism on: the
+    /// fair single-hypothesis baseline), `3d` (the 3D-first labeller: uses --noise only),
+    /// `sht-paper` (I = J = 1 without the multi-hypothesis mechanisms), or
+    /// `mht-no-<mechanism>` (an ablation: shape-fit, wide-reassociation, limb-reacquisition,
+    /// limb-refresh, reinitialise, other-facing, smoothing, visibility-solve, prior,
+    /// prediction-covariance).
+    #[arg(long, default_value = "mht", value_parser = parse_tracker)]
+    pub tracker: TrackerKind,
     /// I: state hypotheses kept per frame (1 with --hypotheses 1 is the single-hypothesis baseline).
     #[arg(long, default_value_t = TrackerConfig::default().states)]
     pub states: usize,
@@ -217,18 +228,37 @@ pub struct TrackArgs {
     pub no_shape_fit: bool,
 }
 
+/// `--tracker NAME` and `--trackers A,B`: a tracker the tracker crate knows.
+pub fn parse_tracker(s: &str) -> std::result::Result<TrackerKind, String> {
+    TrackerKind::parse(s).ok_or_else(|| format!("unknown tracker `{s}` ({})", TrackerKind::names()))
+}
+
 impl TrackArgs {
+    /// The MHT's configuration: the tracker's own, with I and J from the flags for `mht` and
+    /// its ablations, and the sensor and switches the flags give.
     pub fn config(&self) -> TrackerConfig {
-        let mut cfg = TrackerConfig::with_hypotheses(self.states.max(1), self.hypotheses.max(1));
+        let mut cfg = self.tracker.config().unwrap_or_default();
+        if matches!(self.tracker, TrackerKind::Mht | TrackerKind::MhtWithout(_)) {
+            cfg.states = self.states.max(1);
+            cfg.hypotheses = self.hypotheses.max(1);
+        }
         cfg.lag = self.lag;
         cfg.association.false_alarms = self.false_alarms;
         cfg.solver.sigma_px = self.noise;
         cfg.visibility.detect_prob = self.detect_prob;
-        cfg.motion.prior = !self.no_prior;
-        cfg.motion.prediction_covariance = !self.paper_covariance;
-        cfg.visibility_solve = !self.no_visibility_solve;
-        cfg.shape.enabled = !self.no_shape_fit;
+        cfg.motion.prior &= !self.no_prior;
+        cfg.motion.prediction_covariance &= !self.paper_covariance;
+        cfg.visibility_solve &= !self.no_visibility_solve;
+        cfg.shape.enabled &= !self.no_shape_fit;
         cfg
+    }
+
+    /// The 3D-first labeller's settings (`--tracker 3d`).
+    pub fn config_3d(&self) -> Labeller3dConfig {
+        Labeller3dConfig {
+            sigma_px: self.noise,
+            ..Labeller3dConfig::default()
+        }
     }
 }
 
@@ -247,8 +277,20 @@ pub fn run_tracker(seq: ObservedSequence, cfg: TrackerConfig, show_progress: boo
     run
 }
 
-/// Tracks the sequence in `seqdir` and writes the result folder `out`.
-fn track_to(args: &TrackArgs, cfg: TrackerConfig) -> Result<Summary> {
+/// [`run_tracker`] for the 3D-first labeller.
+fn run_labeller_3d(seq: ObservedSequence, cfg: Labeller3dConfig) -> TrackRun {
+    let pb = progress_bar(seq.meta.frames, "labelling");
+    let run = track_sequence_3d(seq, cfg, &|| pb.inc(1));
+    pb.finish_and_clear();
+    for w in run.warnings.iter().take(5) {
+        eprintln!("warning: {w}");
+    }
+    run
+}
+
+/// Tracks the sequence in `args.seqdir` with the tracker `args` choose (and the rig and
+/// subject they may override) and writes the result folder `args.out`.
+fn track_to(args: &TrackArgs) -> Result<Summary> {
     let (seqdir, out) = (&args.seqdir, &args.out);
     let mut seq = ObservedSequence::load(seqdir)?;
     if let Some(rig) = &args.rig {
@@ -258,14 +300,26 @@ fn track_to(args: &TrackArgs, cfg: TrackerConfig) -> Result<Summary> {
         seq = seq.with_subject(subject).context("--subject")?;
     }
     let fps = seq.meta.fps;
-    let run = run_tracker(seq, cfg, true);
+    let run = match args.tracker {
+        TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
+        _ => run_tracker(seq, args.config(), true),
+    };
     write_results(out, &run.best, Some(&run.online), &run.subject, fps, &run.summary)
         .with_context(|| format!("writing {}", out.display()))?;
     Ok(run.summary)
 }
 
 pub fn track(args: &TrackArgs) -> Result<()> {
-    let summary = track_to(args, args.config())?;
+    let summary = track_to(args)?;
+    if args.tracker == TrackerKind::ThreeD {
+        println!(
+            "labelled {} frames (3D-first) in {:.2} ms/frame; wrote {}",
+            summary.frames,
+            summary.ms_per_frame,
+            args.out.display()
+        );
+        return Ok(());
+    }
     println!(
         "tracked {} frames (I = {}, J = {}) in {:.2} ms/frame; wrote {}",
         summary.frames,

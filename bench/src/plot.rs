@@ -406,7 +406,7 @@ impl Figure for AccuracyVsCameras<'_> {
             .draw()?;
         let mut entries = Vec::new();
         for (fi, &f) in fps.iter().enumerate() {
-            for t in TrackerKind::ALL {
+            for t in TrackerKind::all() {
                 let pts: Vec<(f64, f64)> = cams
                     .iter()
                     .enumerate()
@@ -600,7 +600,7 @@ impl Figure for Distribution<'_> {
         root.fill(&WHITE)?;
         let panels = self.panels();
         let areas = root.split_evenly((panels.len().max(1), 1));
-        let trackers: Vec<TrackerKind> = TrackerKind::ALL
+        let trackers: Vec<TrackerKind> = TrackerKind::all()
             .into_iter()
             .filter(|t| self.runs.iter().any(|r| r.tracker == *t))
             .collect();
@@ -668,7 +668,7 @@ impl Figure for Distribution<'_> {
                 for (ti, &t) in trackers.iter().enumerate() {
                     let x0 = i as f64 + 0.1 + slot * ti as f64;
                     let mid = x0 + slot / 2.0;
-                    let colour = SERIES[TrackerKind::ALL.iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
+                    let colour = SERIES[TrackerKind::all().iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
                     let here: Vec<&&Run> = runs
                         .iter()
                         .filter(|r| r.tracker == t && r.cameras == cameras && r.fps == fps)
@@ -713,7 +713,7 @@ impl Figure for Distribution<'_> {
             let mut entries: Vec<(Swatch, String)> = trackers
                 .iter()
                 .map(|&t| {
-                    let colour = SERIES[TrackerKind::ALL.iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
+                    let colour = SERIES[TrackerKind::all().iter().position(|k| *k == t).unwrap_or(0) % SERIES.len()];
                     (Swatch::Circle(colour.filled()), t.name().to_uppercase())
                 })
                 .collect();
@@ -808,7 +808,7 @@ mod tests {
         for (g, cell) in ["pair", "ring"].into_iter().enumerate() {
             for cameras in [2, 3] {
                 for seed in 1..=3u64 {
-                    for t in TrackerKind::ALL {
+                    for t in TrackerKind::all() {
                         runs.push(Run {
                             index: runs.len(),
                             cell: cell.into(),
@@ -837,12 +837,12 @@ mod tests {
         assert!(d.contains("2 cameras") && d.contains("25 fps") && d.contains("p10"));
         // One dot per run, plus one legend dot per tracker in each of the two panels.
         let dots = d.matches("<circle").count();
-        assert_eq!(dots, runs.len() + 2 * TrackerKind::ALL.len(), "{dots}");
+        assert_eq!(dots, runs.len() + 2 * TrackerKind::all().len(), "{dots}");
         // Never-locked runs (seed 3) are crosses, not dots.
         let never = runs.iter().filter(|r| r.score.lock_s.is_none()).count();
         assert_eq!(
             l.matches("<circle").count(),
-            runs.len() - never + 2 * TrackerKind::ALL.len()
+            runs.len() - never + 2 * TrackerKind::all().len()
         );
         assert!(l.contains("never locked"));
         if font().is_ok() {

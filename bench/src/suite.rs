@@ -473,7 +473,7 @@ impl Suite {
             let trackers = match (&c.trackers, &trackers) {
                 (Some(t), _) => parse_trackers(t, &cerr)?,
                 (None, Some(t)) => t.clone(),
-                (None, None) => TrackerKind::ALL.to_vec(),
+                (None, None) => TrackerKind::DEFAULT.to_vec(),
             };
             let cameras = match &c.cameras {
                 None => vec![None],

@@ -180,7 +180,7 @@ pub fn summary_markdown(cells: &[CellSummary]) -> String {
     }
     for g in groups {
         let in_group: Vec<&CellSummary> = cells.iter().filter(|c| c.cell == g).collect();
-        let trackers: Vec<TrackerKind> = TrackerKind::ALL
+        let trackers: Vec<TrackerKind> = TrackerKind::all()
             .into_iter()
             .filter(|t| in_group.iter().any(|c| c.tracker == *t))
             .collect();
@@ -193,22 +193,40 @@ pub fn summary_markdown(cells: &[CellSummary]) -> String {
         if !g.is_empty() {
             let _ = writeln!(s, "### {g}\n");
         }
-        let columns = [
-            "detection accuracy mean / worst / p10",
-            "frame accuracy",
-            "lock-on s mean / worst",
-            "longest wrong s",
-            "RMSE mm seen / all",
-            "ms/frame",
-        ];
+        // Up to three trackers side by side; more (an ablation) one row each.
+        if trackers.len() > 3 {
+            s.push_str("| cameras | fps | tracker | runs |");
+            for col in COLUMNS {
+                let _ = write!(s, " {col} |");
+            }
+            s.push_str("\n|");
+            s.push_str(&" --- |".repeat(4 + COLUMNS.len()));
+            s.push('\n');
+            for &(cameras, fps) in &rows {
+                for t in &trackers {
+                    let Some(c) = in_group
+                        .iter()
+                        .find(|c| c.cameras == cameras && c.fps == fps && c.tracker == *t)
+                    else {
+                        continue;
+                    };
+                    let _ = write!(s, "| {cameras} | {fps} | {} | {} |", t.name(), c.runs);
+                    for k in 0..COLUMNS.len() {
+                        let _ = write!(s, " {} |", column(k, c));
+                    }
+                    s.push('\n');
+                }
+            }
+            continue;
+        }
         s.push_str("| cameras | fps | runs |");
-        for col in columns {
+        for col in COLUMNS {
             for t in &trackers {
                 let _ = write!(s, " {} {col} |", t.name().to_uppercase());
             }
         }
         s.push_str("\n|");
-        s.push_str(&" --- |".repeat(3 + columns.len() * trackers.len()));
+        s.push_str(&" --- |".repeat(3 + COLUMNS.len() * trackers.len()));
         s.push('\n');
         for (cameras, fps) in rows {
             let of: Vec<Option<&&CellSummary>> = trackers
@@ -226,37 +244,49 @@ pub fn summary_markdown(cells: &[CellSummary]) -> String {
                 runs.iter().map(usize::to_string).collect::<Vec<_>>().join(" / ")
             };
             let _ = write!(s, "| {cameras} | {fps} | {runs} |");
-            let cols: [&dyn Fn(&CellSummary) -> String; 6] = [
-                &|c| {
-                    format!(
-                        "{} / {} / {}",
-                        num(c.mean_detection_accuracy, 4),
-                        num(c.worst_detection_accuracy, 4),
-                        num(c.p10_detection_accuracy, 4)
-                    )
-                },
-                &|c| num(c.mean_frame_accuracy, 3),
-                &|c| {
-                    let never = if c.never_locked > 0 {
-                        format!(" ({} never)", c.never_locked)
-                    } else {
-                        String::new()
-                    };
-                    format!("{} / {}{never}", num(c.lock_s, 2), num(c.worst_lock_s, 2))
-                },
-                &|c| num(c.longest_wrong_s, 1),
-                &|c| format!("{} / {}", num(c.mean_rmse_seen_mm, 1), num(c.mean_rmse_all_mm, 1)),
-                &|c| num(c.mean_ms_per_frame, 2),
-            ];
-            for col in cols {
+            for k in 0..COLUMNS.len() {
                 for c in &of {
-                    let _ = write!(s, " {} |", c.map_or("".into(), |c| col(c)));
+                    let _ = write!(s, " {} |", c.map_or(String::new(), |c| column(k, c)));
                 }
             }
             s.push('\n');
         }
     }
     s
+}
+
+/// The summary tables' columns per tracker.
+const COLUMNS: [&str; 6] = [
+    "detection accuracy mean / worst / p10",
+    "frame accuracy",
+    "lock-on s mean / worst",
+    "longest wrong s",
+    "RMSE mm seen / all",
+    "ms/frame",
+];
+
+/// Column `k` of [`COLUMNS`] for one cell.
+fn column(k: usize, c: &CellSummary) -> String {
+    match k {
+        0 => format!(
+            "{} / {} / {}",
+            num(c.mean_detection_accuracy, 4),
+            num(c.worst_detection_accuracy, 4),
+            num(c.p10_detection_accuracy, 4)
+        ),
+        1 => num(c.mean_frame_accuracy, 3),
+        2 => {
+            let never = if c.never_locked > 0 {
+                format!(" ({} never)", c.never_locked)
+            } else {
+                String::new()
+            };
+            format!("{} / {}{never}", num(c.lock_s, 2), num(c.worst_lock_s, 2))
+        }
+        3 => num(c.longest_wrong_s, 1),
+        4 => format!("{} / {}", num(c.mean_rmse_seen_mm, 1), num(c.mean_rmse_all_mm, 1)),
+        _ => num(c.mean_ms_per_frame, 2),
+    }
 }
 
 #[cfg(test)]

@@ -17,50 +17,12 @@ use trellis_model::result::write_results;
 use trellis_model::ObservedSequence;
 use trellis_model::Staging;
 use trellis_sim::{simulate, Overrides, Scene};
-use trellis_tracker::run::track_sequence;
-use trellis_tracker::TrackerConfig;
 
 pub use crate::check::check;
 pub use crate::summary::{summarise, summary_markdown, CellSummary};
 
-/// The trackers a sweep compares: every kind is listed here once, so a new one plugs into
-/// parsing, runs.csv, the tables and the figures.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TrackerKind {
-    /// The MHT with the default I and J.
-    Mht,
-    /// The single-hypothesis baseline, I = J = 1.
-    Sht,
-}
-
-impl TrackerKind {
-    /// Every kind, in the order tables and figures show them.
-    pub const ALL: [TrackerKind; 2] = [TrackerKind::Mht, TrackerKind::Sht];
-
-    pub fn parse(s: &str) -> Option<TrackerKind> {
-        TrackerKind::ALL.into_iter().find(|t| t.name() == s.trim())
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            TrackerKind::Mht => "mht",
-            TrackerKind::Sht => "sht",
-        }
-    }
-
-    /// The known names, for error messages: `mht, sht`.
-    pub fn names() -> String {
-        TrackerKind::ALL.map(TrackerKind::name).join(", ")
-    }
-
-    fn config(self) -> TrackerConfig {
-        match self {
-            TrackerKind::Mht => TrackerConfig::default(),
-            TrackerKind::Sht => TrackerConfig::with_hypotheses(1, 1),
-        }
-    }
-}
+/// The trackers a sweep compares (named, parsed and run by the tracker crate).
+pub use trellis_tracker::TrackerKind;
 
 /// What to sweep.
 #[derive(Clone, Debug)]
@@ -178,7 +140,7 @@ fn simulate_into(job: &Job, dir: &Path) -> Result<(usize, f64)> {
 fn track_into(seq: &Path, res: &Path, kind: TrackerKind) -> Result<()> {
     let input = ObservedSequence::load(seq)?;
     let fps = input.meta.fps;
-    let run = track_sequence(input, kind.config(), &|| {});
+    let run = kind.track(input, &|| {});
     write_results(res, &run.best, None, &run.subject, fps, &run.summary)
 }
 

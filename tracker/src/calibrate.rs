@@ -248,7 +248,9 @@ pub fn excess_spread(subject: &Subject, rig: &Rig, samples: &[Sample], sigma_px:
         let markers = subject.markers(&data);
         for o in &s.obs {
             let cam = &rig.cameras[o.camera];
-            let Some(u) = cam.project(&markers[o.marker]) else { continue };
+            let Some(u) = cam.project(&markers[o.marker]) else {
+                continue;
+            };
             let z = cam.to_camera(&markers[o.marker]).z;
             sq += (u - o.z).norm_squared();
             n += 1;
@@ -330,7 +332,10 @@ impl ShapeFitResult {
     /// parameters, so the simpler shape stands.
     pub fn beats(&self, simpler: Option<&ShapeFitResult>) -> bool {
         let (gain, k) = match simpler {
-            Some(s) => (self.improvement - s.improvement, self.parameters.saturating_sub(s.parameters)),
+            Some(s) => (
+                self.improvement - s.improvement,
+                self.parameters.saturating_sub(s.parameters),
+            ),
             None => (self.improvement, self.parameters),
         };
         let k = k as f64;
@@ -378,8 +383,12 @@ pub fn fit_shape(
         })
         .unwrap_or(cfg.offset_sd_m);
     // Parameters held by a prior far tighter than the data could move them do not count.
-    let free = 1 + if cfg.segment_sd > HELD { layout.segments.len() } else { 0 }
-        + if cfg.offset_sd_m > HELD { 3 * layout.markers } else { 0 };
+    let free =
+        1 + if cfg.segment_sd > HELD {
+            layout.segments.len()
+        } else {
+            0
+        } + if cfg.offset_sd_m > HELD { 3 * layout.markers } else { 0 };
     ShapeFitResult {
         shape: layout.shape(&theta, nominal),
         improvement: before - after,

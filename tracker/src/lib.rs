@@ -7,6 +7,8 @@ pub mod association;
 pub mod calibrate;
 pub mod config;
 pub mod init;
+pub mod kind;
+pub mod labeller3d;
 pub mod limbs;
 pub mod mht;
 pub mod predict;
@@ -18,4 +20,5 @@ pub mod spd;
 pub mod visibility;
 
 pub use config::{RecoveryConfig, ShapeConfig, TrackerConfig};
+pub use kind::{Mechanism, TrackerKind};
 pub use mht::{Hypothesis, Tracker, Trellis};

@@ -1,5 +1,7 @@
 //! Tracking a whole loaded sequence: every frame through the MHT, the best path at the end,
-//! the fixed-lag online output, and the run's summary (timing, per-stage cost, warnings).
+//! the fixed-lag online output, and the run's summary (timing, per-stage cost, warnings); or
+//! every frame through the 3D-first labeller ([`track_sequence_3d`]).
+use crate::labeller3d::{Labeller3d, Labeller3dConfig};
 use crate::mht::{Tracker, TrackerConfig};
 use std::time::Instant;
 use trellis_model::result::Summary;
@@ -80,6 +82,58 @@ pub fn track_sequence_with(
         online,
         summary,
         subject: tracker.into_subject(),
+        warnings,
+    }
+}
+
+/// Tracks `seq` with the 3D-first labeller ([`crate::labeller3d`]); `progress()` is called
+/// after each frame. The labeller commits each frame as it arrives and never revises one, so
+/// `online` equals `best`. Its summary has `states` = `hypotheses` = 0 (it keeps no
+/// hypotheses) and the stage times `reconstruction`, `labelling`, `solving`, `boot`
+/// (start-up and re-labelling after loss) and `reacquisition` (of lost limbs).
+pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress: &dyn Fn()) -> TrackRun {
+    let ObservedSequence {
+        meta,
+        rig,
+        subject,
+        observations,
+        mut warnings,
+    } = seq;
+    let mut labeller = Labeller3d::new(subject, rig, cfg, meta.fps);
+    let mut best = Vec::with_capacity(meta.frames);
+    let t = Instant::now();
+    for frame in &observations.frames {
+        best.push(labeller.push(&frame.cameras));
+        progress();
+    }
+    let elapsed = t.elapsed().as_secs_f64();
+    let stage = labeller.stage_times();
+    let n = meta.frames.max(1) as f64;
+    warnings.extend(labeller.warnings().iter().cloned());
+    let summary = Summary {
+        frames: meta.frames,
+        ms_per_frame: 1e3 * elapsed / n,
+        states: 0,
+        hypotheses: 0,
+        fps: meta.fps,
+        stage_ms_per_frame: [
+            ("reconstruction", stage.reconstruction),
+            ("labelling", stage.labelling),
+            ("solving", stage.solving),
+            ("boot", stage.boot),
+            ("reacquisition", stage.reacquisition),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
+        .collect(),
+        warnings: warnings.len(),
+        subject: None,
+    };
+    TrackRun {
+        online: best.clone(),
+        best,
+        summary,
+        subject: labeller.into_subject(),
         warnings,
     }
 }

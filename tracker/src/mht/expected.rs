@@ -51,25 +51,27 @@ impl Context {
         // the body model itself may put it (before and after the shape fit).
         let body = Matrix3::identity() * (self.body_sd_m * self.body_sd_m);
         let marker_cov: Vec<Matrix3<f64>> = (0..markers.len())
-            .map(|m| body + match spread {
-                Spread::None => Matrix3::zeros(),
-                Spread::Isotropic(v) => Matrix3::identity() * (v * v),
-                Spread::Limb { markers, spread, still } => {
-                    let v = if markers.contains(&m) { spread } else { still };
-                    Matrix3::identity() * (v * v)
-                }
-                Spread::State(cov) => {
-                    // J P Jᵀ over the dofs that move the marker (the other columns of J are 0).
-                    let j = &solver.jac[m * 3 * nv..(m + 1) * 3 * nv];
-                    let dofs = solver.chain(m);
-                    let mut jp = vec![[0.0; 3]; dofs.len()];
-                    for (a, &da) in dofs.iter().enumerate() {
-                        for &db in dofs {
-                            let p = cov[(da, db)];
-                            (0..3).for_each(|r| jp[a][r] += p * j[r * nv + db]);
-                        }
+            .map(|m| {
+                body + match spread {
+                    Spread::None => Matrix3::zeros(),
+                    Spread::Isotropic(v) => Matrix3::identity() * (v * v),
+                    Spread::Limb { markers, spread, still } => {
+                        let v = if markers.contains(&m) { spread } else { still };
+                        Matrix3::identity() * (v * v)
                     }
-                    Matrix3::from_fn(|r, c| dofs.iter().enumerate().map(|(a, &da)| j[r * nv + da] * jp[a][c]).sum())
+                    Spread::State(cov) => {
+                        // J P Jᵀ over the dofs that move the marker (the other columns of J are 0).
+                        let j = &solver.jac[m * 3 * nv..(m + 1) * 3 * nv];
+                        let dofs = solver.chain(m);
+                        let mut jp = vec![[0.0; 3]; dofs.len()];
+                        for (a, &da) in dofs.iter().enumerate() {
+                            for &db in dofs {
+                                let p = cov[(da, db)];
+                                (0..3).for_each(|r| jp[a][r] += p * j[r * nv + db]);
+                            }
+                        }
+                        Matrix3::from_fn(|r, c| dofs.iter().enumerate().map(|(a, &da)| j[r * nv + da] * jp[a][c]).sum())
+                    }
                 }
             })
             .collect();

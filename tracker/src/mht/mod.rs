@@ -29,9 +29,9 @@ use crate::predict::{ConstantVelocity, Predictor, ProcessNoise};
 use crate::solver::{Observation, SolverPool};
 use input::InputLog;
 use monitor::Monitor;
-use shape::ShapeFit;
 use nalgebra::{DMatrix, Point2};
 use rayon::prelude::*;
+use shape::ShapeFit;
 use trellis::Node;
 use trellis_model::camera::Camera;
 use trellis_model::rig::Rig;
@@ -163,7 +163,11 @@ impl Tracker {
             predictor: Box::new(ConstantVelocity::for_interval(dt)),
             noise: ProcessNoise::new(&cfg.motion, dt, subject.nv),
             pool: SolverPool::default(),
-            body_sd_m: if cfg.shape.enabled { cfg.shape.uncalibrated_sd_m } else { 0.0 },
+            body_sd_m: if cfg.shape.enabled {
+                cfg.shape.uncalibrated_sd_m
+            } else {
+                0.0
+            },
             subject,
             rig,
             cfg,
@@ -284,7 +288,12 @@ impl Tracker {
             let Some(best) = select::best_candidate(fresh.iter()) else {
                 return false;
             };
-            tried.push((best.log_prob, shape, best.qpos.clone(), observations(frame, &best.assoc)));
+            tried.push((
+                best.log_prob,
+                shape,
+                best.qpos.clone(),
+                observations(frame, &best.assoc),
+            ));
             true
         };
         for f in STARTUP_SCALES {

@@ -55,8 +55,10 @@ impl Candidate {
 /// The next frame's nodes from `cands`: sorted by score (total order, rank tie-break), equal
 /// associations at agreeing poses merged into the better, the `keep` best kept. With
 /// `other_facing` (a margin, nats) the best candidate facing more than 90° away from the
-/// leader, within that margin of it, takes the last slot if none of the kept ones faces so.
+/// leader, within that margin of it, takes the last slot if none of the kept ones faces so —
+/// never the leader's own: with one slot there is no other to keep.
 pub(super) fn select(s: &Subject, mut cands: Vec<Candidate>, keep: usize, other_facing: Option<f64>) -> Vec<Node> {
+    let other_facing = other_facing.filter(|_| keep > 1);
     cands.retain(|c| c.log_prob.is_finite());
     cands.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob).then(a.rank.cmp(&b.rank)));
     // Association → indices in `out` of the nodes with it.
