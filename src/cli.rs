@@ -420,7 +420,9 @@ pub struct BenchArgs {
     /// Seeds: a range `1..5` (inclusive) or a list `1,2,7`.
     #[arg(long, default_value = "1..5")]
     pub seeds: String,
-    /// Trackers: `mht` (default I and J) and/or `sht` (I = J = 1).
+    /// Trackers, comma-separated: `mht` (default I and J), `sht` (I = J = 1, every other
+    /// mechanism on: the fair single-hypothesis baseline), `3d` (the 3D-first labeller),
+    /// `sht-paper`, `mht-no-<mechanism>` (ablations; see `trellis track --help`).
     #[arg(long, value_delimiter = ',', default_value = "mht,sht")]
     pub trackers: Vec<String>,
     /// Override the scene's duration (s) [default: the scene's].

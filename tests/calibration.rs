@@ -10,7 +10,11 @@ use trellis_model::{ObservedSequence, Subject, Summary};
 
 fn trellis(args: &[&str]) {
     let o = Command::new(env!("CARGO_BIN_EXE_trellis")).args(args).output().unwrap();
-    assert!(o.status.success(), "trellis {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "trellis {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// RMS distance (mm) between the markers of `a` and `b` in the zero pose at the origin: the
@@ -38,11 +42,19 @@ fn check(stature_m: f64, seed: u64) {
     std::fs::write(&scene_path, scene).unwrap();
     let (seq, res) = (tmp.path().join("seq"), tmp.path().join("res"));
     let seed = seed.to_string();
-    trellis(&["simulate", "--scene", scene_path.to_str().unwrap(), "--out", seq.to_str().unwrap()]
+    trellis(
+        &[
+            "simulate",
+            "--scene",
+            scene_path.to_str().unwrap(),
+            "--out",
+            seq.to_str().unwrap(),
+        ]
         .iter()
         .copied()
         .chain(["--seed", &seed, "--cameras", "4", "--duration", "8"])
-        .collect::<Vec<_>>());
+        .collect::<Vec<_>>(),
+    );
     trellis(&["track", seq.to_str().unwrap(), "--out", res.to_str().unwrap()]);
 
     let obs = ObservedSequence::load(&seq).unwrap();
@@ -54,7 +66,11 @@ fn check(stature_m: f64, seed: u64) {
 
     let stature_err = (report.stature_m - drawn.stature_m).abs() / drawn.stature_m;
     let nominal_err = (report.model_stature_m - drawn.stature_m).abs() / drawn.stature_m;
-    assert!(nominal_err > 0.03, "the drawn performer ({:.3} m) is too close to the model", drawn.stature_m);
+    assert!(
+        nominal_err > 0.03,
+        "the drawn performer ({:.3} m) is too close to the model",
+        drawn.stature_m
+    );
     assert!(
         stature_err < 0.015,
         "fitted stature {:.3} m vs the performer's {:.3} m (nominal {:.3} m)",

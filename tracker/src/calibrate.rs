@@ -235,14 +235,18 @@ fn residuals(subject: &Subject, rig: &Rig, samples: &[Sample], sigma: f64) -> Ve
 }
 
 /// The 3D spread (m) of the markers about their places in `subject` that the residuals of
-/// `samples` show beyond the detection noise σ: each detection's squared residual (px²) is
-/// σ² per axis plus (f/z)² s² for a marker spread s seen at depth z by a focal length f, so
-/// s² = (Σ |r|² − (2n − p) σ²) / Σ 2 (f/z)² over n detections, p the dofs the fit took. It
-/// tells how much the body model itself is off — before the shape is fitted, or what a fitted
-/// shape still leaves.
+/// `samples` show beyond the detection noise σ. A detection's residual has per-axis variance
+/// v = σ² + (f/z)² s² for a marker spread s seen at depth z by a focal length f, so |r|²/v is
+/// χ² with two degrees of freedom, whose median is 2 ln 2. The estimate takes the median of
+/// |r|² / (σ² + (f/z)² s²) to 2 ln 2 (bisection on s), after the residuals are scaled up by
+/// 2n / (2n − p) for the p dofs the fit took from n detections: a median, so that a few
+/// mislabelled detections (tens of pixels off) do not pass for a misfitting body. It tells how
+/// much the body model itself is off — before the shape is fitted, or what a fitted shape
+/// still leaves.
 pub fn excess_spread(subject: &Subject, rig: &Rig, samples: &[Sample], sigma_px: f64, fitted_dof: usize) -> f64 {
     let mut data = subject.data();
-    let (mut sq, mut n, mut gain) = (0.0, 0usize, 0.0);
+    // Per detection: squared residual (px²) and squared projection gain (f/z)² (px²/m²).
+    let mut terms: Vec<(f64, f64)> = Vec::new();
     for s in samples {
         subject.set_pose(&mut data, &s.qpos);
         let markers = subject.markers(&data);
@@ -252,16 +256,37 @@ pub fn excess_spread(subject: &Subject, rig: &Rig, samples: &[Sample], sigma_px:
                 continue;
             };
             let z = cam.to_camera(&markers[o.marker]).z;
-            sq += (u - o.z).norm_squared();
-            n += 1;
-            gain += 2.0 * (0.5 * (cam.fx + cam.fy) / z).powi(2);
+            terms.push(((u - o.z).norm_squared(), (0.5 * (cam.fx + cam.fy) / z).powi(2)));
         }
     }
-    if n == 0 || gain == 0.0 {
+    let n = terms.len();
+    if 2 * n <= fitted_dof {
         return 0.0;
     }
-    let dof = (2 * n).saturating_sub(fitted_dof) as f64;
-    ((sq - dof * sigma_px * sigma_px).max(0.0) / gain).sqrt()
+    let inflate = (2 * n) as f64 / (2 * n - fitted_dof) as f64;
+    let median_ratio = |s: f64| {
+        let mut r: Vec<f64> = terms
+            .iter()
+            .map(|&(sq, g)| inflate * sq / (sigma_px * sigma_px + g * s * s))
+            .collect();
+        let mid = r.len() / 2;
+        *r.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let target = 2.0 * std::f64::consts::LN_2;
+    if median_ratio(0.0) <= target {
+        return 0.0;
+    }
+    // The median ratio falls as s grows; 1 m is far beyond any body model's error.
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if median_ratio(mid) > target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// Huber weights of whitened residual pairs (one weight per observation, applied to both).
@@ -695,5 +720,58 @@ mod tests {
             "worst 3D marker error of the fitted body {:.1} mm",
             1e3 * worst
         );
+    }
+
+    /// The spread estimate against known statistics: markers displaced by an isotropic
+    /// Gaussian of s = 8 mm per axis and seen with σ = 0.5 px, poses held at the truth (no
+    /// dofs fitted), give s within 15%; a tenth of the detections 30 px off (mislabelled)
+    /// move it by less than 20%; exact markers give (nearly) nothing.
+    #[test]
+    fn the_spread_is_the_markers_scatter_and_shrugs_off_mislabels() {
+        let subject = Subject::humanoid("fullbody").unwrap();
+        let rig = Rig::ring(4, 4.0, 2.2, Point3::new(0.0, 0.0, 1.0), 1280, 960, 60f64.to_radians());
+        let mut r = rng(5);
+        let mut d = subject.data();
+        let mut make = |s_m: f64, outliers: f64| -> Vec<Sample> {
+            (0..20)
+                .map(|_| {
+                    let q = subject.a_pose(r() - 0.5, r() - 0.5, r() * std::f64::consts::TAU);
+                    subject.set_pose(&mut d, &q);
+                    let mut obs = Vec::new();
+                    for (m, p) in subject.markers(&d).iter().enumerate() {
+                        let moved = p + Vector3::new(normal(&mut r), normal(&mut r), normal(&mut r)) * s_m;
+                        for (c, cam) in rig.cameras.iter().enumerate() {
+                            if let Some(z) = cam.project(&moved).filter(|z| cam.in_image(z)) {
+                                let mut z = z + nalgebra::Vector2::new(0.5 * normal(&mut r), 0.5 * normal(&mut r));
+                                if r() < outliers {
+                                    z.x += 30.0;
+                                }
+                                obs.push(Observation {
+                                    marker: m,
+                                    camera: c,
+                                    z,
+                                });
+                            }
+                        }
+                    }
+                    Sample { qpos: q, obs }
+                })
+                .collect()
+        };
+        let clean = excess_spread(&subject, &rig, &make(0.008, 0.0), 0.5, 0);
+        let mislabelled = excess_spread(&subject, &rig, &make(0.008, 0.1), 0.5, 0);
+        let exact = excess_spread(&subject, &rig, &make(0.0, 0.0), 0.5, 0);
+        assert!(
+            (clean / 0.008 - 1.0).abs() < 0.15,
+            "spread {:.2} mm, truth 8 mm",
+            1e3 * clean
+        );
+        assert!(
+            (mislabelled / clean - 1.0).abs() < 0.2,
+            "with 10% mislabels {:.2} mm, without {:.2} mm",
+            1e3 * mislabelled,
+            1e3 * clean
+        );
+        assert!(exact < 0.002, "exact markers give {:.2} mm", 1e3 * exact);
     }
 }
