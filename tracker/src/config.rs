@@ -95,7 +95,7 @@ impl TrackerConfig {
 }
 
 /// The recovery mechanisms — each with its own switch — and the margins (in nats of path
-/// log-probability, or frames) that decide when they act and what their candidates pay.
+/// log-probability, or seconds) that decide when they act and what their candidates pay.
 /// With every switch on at I = J = 1 this is to become the fair single-hypothesis baseline.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RecoveryConfig {
@@ -108,10 +108,10 @@ pub struct RecoveryConfig {
     /// own, paying [`RecoveryConfig::limb_jump_cost`].
     pub limb_reacquisition: bool,
     /// When the best path leaves more detections unexplained than false alarms account for,
-    /// [`RecoveryConfig::partial_frames`] running, its best candidate is re-seeded (as it is,
+    /// [`RecoveryConfig::partial_s`] running, its best candidate is re-seeded (as it is,
     /// and with the joints in the A-pose) and refined with wide gates.
     pub limb_refresh: bool,
-    /// After a loss (the best path explained too little for [`RecoveryConfig::lost_frames`],
+    /// After a loss (the best path explained too little for [`RecoveryConfig::lost_s`],
     /// or [`RecoveryConfig::max_refreshes`] limb refreshes did not help) the subject is looked
     /// for afresh, as at start-up, competing with the paths that lost it.
     pub reinitialise: bool,
@@ -130,14 +130,24 @@ pub struct RecoveryConfig {
     /// How far behind the leader (nats) the best candidate facing the other way may be and
     /// still take the other-facing slot.
     pub other_facing_margin: f64,
-    /// Consecutive frames in which the best path explains too little before the subject counts
-    /// as lost.
-    pub lost_frames: usize,
-    /// Consecutive frames with too many unexplained detections before a limb refresh.
-    pub partial_frames: usize,
+    /// How long (s) the best path must explain too little before the subject counts as lost
+    /// (rounded up to whole frames, at least one).
+    pub lost_s: f64,
+    /// How long (s) a frame must run with too many unexplained detections before a limb
+    /// refresh (whole frames, at least one).
+    pub partial_s: f64,
     /// Limb refreshes without the best path explaining its detections again before the subject
     /// counts as lost.
     pub max_refreshes: usize,
+}
+
+impl RecoveryConfig {
+    /// Whole frames at `fps` that span `seconds` (at least one): durations are configured in
+    /// seconds so that the tracker reacts as fast at 100 fps as at 12.5.
+    pub fn frames(seconds: f64, fps: f64) -> usize {
+        // The small allowance keeps 0.12 s × 25 fps at 3 frames despite rounding.
+        ((seconds * fps - 1e-9).ceil() as usize).max(1)
+    }
 }
 
 impl Default for RecoveryConfig {
@@ -152,8 +162,9 @@ impl Default for RecoveryConfig {
             refresh_cost: 10.0,
             limb_jump_cost: 10.0,
             other_facing_margin: 100.0,
-            lost_frames: 3,
-            partial_frames: 3,
+            // Three frames at the paper's 25 fps.
+            lost_s: 0.12,
+            partial_s: 0.12,
             max_refreshes: 3,
         }
     }

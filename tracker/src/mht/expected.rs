@@ -116,13 +116,16 @@ mod tests {
     use nalgebra::{DMatrix, Matrix3xX};
 
     /// The projected state covariance (computed over each marker's chain of dofs only) against
-    /// the dense J_proj J P Jᵀ J_projᵀ with the full marker Jacobian; Σ alone without a
-    /// spread; and P_D = λ_D · v of the blurred visibility.
+    /// the dense J_proj (J P Jᵀ + s² I) J_projᵀ with the full marker Jacobian and the body
+    /// model's spread s; Σ + J_proj s² I J_projᵀ without a state spread; and P_D = λ_D · v of
+    /// the visibility blurred by the body's spread.
     #[test]
     fn state_spread_is_the_dense_projected_covariance() {
         let (q, _) = standing();
-        let t = tracked(&standing().1, 1);
+        let mut t = tracked(&standing().1, 1);
+        t.ctx.body_sd_m = 0.012;
         let ctx = &t.ctx;
+        let body = Matrix3::identity() * 0.012f64.powi(2);
         let s = &ctx.subject;
         let nv = s.nv;
         let b = DMatrix::from_fn(nv, nv, |i, j| ((3 * i + 7 * j) as f64 * 0.37).sin() * 0.05);
@@ -144,12 +147,16 @@ mod tests {
                     continue;
                 };
                 let jm = Matrix3xX::from_fn(nv, |r, k| jac[m * 3 * nv + r * nv + k]);
-                let c3 = &jm * &p * jm.transpose();
+                let c3 = &jm * &p * jm.transpose() + body;
                 let expect = Matrix2::identity() * sigma2 + jp * c3 * jp.transpose();
                 let got = with[c].cov[m];
                 assert!((got - expect).amax() < 1e-9 * expect.amax(), "camera {c}, marker {m}");
-                assert_eq!(plain[c].cov[m], Matrix2::identity() * sigma2);
-                let v = ctx.cfg.visibility.visibility(&shapes, x, s.marker_bodies[m], cam);
+                let expect_plain = Matrix2::identity() * sigma2 + jp * body * jp.transpose();
+                assert!((plain[c].cov[m] - expect_plain).amax() < 1e-9 * expect_plain.amax());
+                let v = ctx
+                    .cfg
+                    .visibility
+                    .visibility_uncertain(&shapes, x, s.marker_bodies[m], cam, 0.012);
                 assert!((plain[c].pd[m] - ctx.cfg.visibility.detect_prob * v).abs() < 1e-12);
                 checked += 1;
             }

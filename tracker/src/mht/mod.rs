@@ -173,7 +173,7 @@ impl Tracker {
             cfg,
         };
         Tracker {
-            monitor: Monitor::new(&ctx.cfg.recovery),
+            monitor: Monitor::new(&ctx.cfg.recovery, fps),
             shape,
             ctx,
             trellis: Trellis::default(),
@@ -430,8 +430,13 @@ impl Tracker {
         let frame = self.input.frame(f);
         let obs = observations(frame, &node.assoc);
         let detections = frame.iter().map(Vec::len).sum();
-        if let Some((subject, spread)) = self.shape.offer(&self.ctx.rig, f, q, obs, detections) {
-            self.set_subject(subject);
+        if let Some((subject, spread)) = self
+            .shape
+            .offer(&self.ctx.rig, &self.ctx.subject, f, q, obs, detections)
+        {
+            if let Some(subject) = subject {
+                self.set_subject(subject);
+            }
             self.ctx.body_sd_m = spread;
         }
     }

@@ -35,14 +35,15 @@ pub(super) struct Monitor {
 }
 
 impl Monitor {
-    pub(super) fn new(cfg: &RecoveryConfig) -> Monitor {
+    /// A monitor for a sequence at `fps` frames per second.
+    pub(super) fn new(cfg: &RecoveryConfig, fps: f64) -> Monitor {
         Monitor {
             poor: 0,
             partial: 0,
             refreshes: 0,
             suspect: Vec::new(),
-            lost_frames: cfg.lost_frames,
-            partial_frames: cfg.partial_frames,
+            lost_frames: RecoveryConfig::frames(cfg.lost_s, fps),
+            partial_frames: RecoveryConfig::frames(cfg.partial_s, fps),
             max_refreshes: cfg.max_refreshes,
         }
     }
@@ -120,13 +121,23 @@ mod tests {
         }
     }
 
-    /// A scripted run (two cameras, one false alarm each expected, 30 detections a frame):
+    /// Durations become whole frames: 0.12 s is 3 frames at 25 fps, 2 at 12.5 (1.5 rounded
+    /// up), 12 at 100; never none.
+    #[test]
+    fn durations_round_up_to_whole_frames() {
+        assert_eq!(RecoveryConfig::frames(0.12, 25.0), 3);
+        assert_eq!(RecoveryConfig::frames(0.12, 12.5), 2);
+        assert_eq!(RecoveryConfig::frames(0.12, 100.0), 12);
+        assert_eq!(RecoveryConfig::frames(0.001, 25.0), 1);
+    }
+
+    /// A scripted run at 25 fps (two cameras, one false alarm each expected, 30 detections a frame):
     /// three poor frames make the subject lost; three partial ones ask for a refresh, three
     /// refreshes without recovery make it lost; a well-explained frame resets both.
     #[test]
     fn counters_follow_a_scripted_sequence() {
         let cfg = RecoveryConfig::default();
-        let mut m = Monitor::new(&cfg);
+        let mut m = Monitor::new(&cfg, 25.0);
         let fa = 2.0;
         // Poor: fewer than 30% of 30 assigned (8 of 30); with few detections never poor.
         m.explained(30, 8, fa);
@@ -142,7 +153,7 @@ mod tests {
         m.explained(6, 0, fa);
         assert!(m.explaining(), "6 detections ≤ 2·2 + 3: too few to call poor");
         // Partial: 4 unexplained ≥ 2 + 2 — three running ask for a refresh.
-        let mut m = Monitor::new(&cfg);
+        let mut m = Monitor::new(&cfg, 25.0);
         for refresh in 1..=3 {
             m.explained(30, 26, fa);
             m.explained(30, 26, fa);
@@ -161,7 +172,7 @@ mod tests {
     /// Suspect counters run per limb and reset when the limb is fine or the pose is gone.
     #[test]
     fn suspects_count_frames_running_per_limb() {
-        let mut m = Monitor::new(&RecoveryConfig::default());
+        let mut m = Monitor::new(&RecoveryConfig::default(), 25.0);
         assert!(!m.was_suspect(0));
         m.suspects(Some(&[check(true), check(false)]));
         assert!(m.was_suspect(0) && !m.was_suspect(1));

@@ -105,16 +105,18 @@ impl ShapeFit {
     }
 
     /// Offers committed frame `k` (its pose and labelled detections, and how many detections
-    /// it had); returns the subject rebuilt with a new fit when one was made, and the spread
-    /// (m) the fitted body still leaves.
+    /// it had, and `current`, the body tracked now); when a fit was due, returns the subject
+    /// rebuilt (`None` when the body already fits: no shape beat it) and the spread (m) the
+    /// body still leaves.
     pub(super) fn offer(
         &mut self,
         rig: &Rig,
+        current: &Subject,
         k: usize,
         qpos: &[f64],
         obs: Vec<Observation>,
         detections: usize,
-    ) -> Option<(Subject, f64)> {
+    ) -> Option<(Option<Subject>, f64)> {
         if !self.cfg.enabled || self.fits >= 3 {
             return None;
         }
@@ -139,15 +141,26 @@ impl ShapeFit {
         // when it explains the frames better than fitting noise would (a likelihood-ratio
         // test): an exact body keeps its shape, a taller one gets its scale.
         let mut best: Option<(ShapeFitResult, Vec<Sample>)> = None;
+        let mut scale_only = None;
         for cfg in [self.cfg.fit.scale_only(), self.cfg.fit.without_markers(), self.cfg.fit] {
             let mut trial = self.samples.clone();
             let fit = fit_shape(&self.nominal, rig, &mut trial, &self.shape, &cfg);
             if fit.beats(best.as_ref().map(|b| &b.0)) {
                 best = Some((fit, trial));
+            } else if scale_only.is_none() {
+                scale_only = Some(trial);
             }
         }
-        // The body already fits: extra parameters would only fit the noise.
-        let (fit, samples) = best?;
+        // The body already fits: extra parameters would only fit the noise. What it leaves is
+        // measured on the frames' poses as the scale fit solved them (least squares, so that
+        // each pose took its nv dofs from the residuals; the tracker's own poses lean on the
+        // motion prior and would read as a worse body).
+        let Some((fit, samples)) = best else {
+            let solved = scale_only.unwrap_or_else(|| self.samples.clone());
+            let dof = solved.len() * current.nv + 1;
+            let left = excess_spread(current, rig, &solved, self.cfg.fit.sigma_px, dof);
+            return Some((None, left.clamp(self.cfg.calibrated_sd_m, self.cfg.uncalibrated_sd_m)));
+        };
         self.samples = samples;
         self.shape = fit.shape.clone();
         let subject = self.shape.compiled(&self.nominal);
@@ -155,6 +168,9 @@ impl ShapeFit {
         let left = excess_spread(&subject, rig, &self.samples, self.cfg.fit.sigma_px, dof);
         // What the fit leaves, and how well it knows the markers.
         let spread = left.hypot(fit.marker_sd_m);
-        Some((subject, spread.clamp(0.0, self.cfg.uncalibrated_sd_m)))
+        Some((
+            Some(subject),
+            spread.clamp(self.cfg.calibrated_sd_m, self.cfg.uncalibrated_sd_m),
+        ))
     }
 }

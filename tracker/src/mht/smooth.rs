@@ -15,9 +15,9 @@ use crate::solver::{PoseSolver, Prior};
 use nalgebra::Point2;
 use trellis_model::FrameResult;
 
-/// Image distance (px) within which the midpoint's projection of a marker should find the
-/// detection the frame gave it.
-const AGREE_PX: f64 = 5.0;
+/// Image distance, in detection-noise σ, within which the midpoint's projection of a marker
+/// should find the detection the frame gave it (5 px at the paper's σ = 1 px).
+const AGREE_SIGMAS: f64 = 5.0;
 /// Association spread (m) around the midpoint.
 const MID_SPREAD: f64 = 0.02;
 /// Fewest associations tried around the midpoint (J if more).
@@ -108,6 +108,7 @@ impl Context {
         assoc: &[CameraAssociation],
     ) -> bool {
         let markers = crate::solver::markers_at(&self.subject, &mut solver.data, qpos);
+        let agree_px = AGREE_SIGMAS * self.cfg.solver.sigma_px;
         self.rig.cameras.iter().zip(frame).zip(assoc).all(|((cam, dets), a)| {
             let mut taken = vec![false; dets.len()];
             a.iter().flatten().for_each(|&q| taken[q] = true);
@@ -122,9 +123,9 @@ impl Context {
                 (_, None) => d.is_none(),
                 (Some(q), Some(u)) => {
                     let own = (dets[*q] - u).norm();
-                    own < AGREE_PX && !closer(&dets[*q], own)
+                    own < agree_px && !closer(&dets[*q], own)
                 }
-                (None, Some(u)) => !dets.iter().zip(&taken).any(|(z, &t)| !t && (z - u).norm() < AGREE_PX),
+                (None, Some(u)) => !dets.iter().zip(&taken).any(|(z, &t)| !t && (z - u).norm() < agree_px),
             })
         })
     }
