@@ -1,6 +1,7 @@
 //! Trellis simulator: animates the humanoid with MuJoCo, ray-casts every marker against the
 //! body with Embree, and produces occlusion-correct noisy 2D detections plus the exact truth.
 pub mod bvh;
+pub mod c3d_motion;
 pub mod choreography;
 pub mod detect;
 pub mod draw;

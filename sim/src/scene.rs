@@ -5,6 +5,7 @@
 //! events, random rigs) a scene simulates exactly as it did before they existed. An error in
 //! a field set in the file names the file, its line and the field.
 use crate::bvh::BvhConfig;
+use crate::c3d_motion::C3dConfig;
 use crate::choreography::DanceConfig;
 use crate::draw::{salt, stream, Draw};
 use crate::events::EventsSpec;
@@ -113,6 +114,8 @@ pub enum MotionSpec {
     Dance(DanceConfig),
     /// A BVH file retargeted onto the subject ([`crate::bvh`]).
     Bvh(BvhConfig),
+    /// A C3D file's markers, the humanoid fitted to them ([`crate::c3d_motion`]).
+    C3d(C3dConfig),
 }
 
 fn default_image() -> [u32; 2] {
@@ -344,7 +347,8 @@ pub struct Overrides {
     pub noise_px: Option<f64>,
     pub detect_prob: Option<f64>,
     pub rig: Option<PathBuf>,
-    /// Play this BVH file (default settings) instead of the scene's motion.
+    /// Play this BVH or (by its `.c3d` extension) C3D file, default settings, instead of the
+    /// scene's motion.
     pub motion: Option<PathBuf>,
 }
 
@@ -400,7 +404,12 @@ impl Scene {
         }
         if let Some(p) = &o.motion {
             let p = std::path::absolute(p).unwrap_or_else(|_| p.clone());
-            self.motion = MotionSpec::Bvh(BvhConfig::new(p));
+            let c3d = p.extension().is_some_and(|e| e.eq_ignore_ascii_case("c3d"));
+            self.motion = if c3d {
+                MotionSpec::C3d(C3dConfig::new(p))
+            } else {
+                MotionSpec::Bvh(BvhConfig::new(p))
+            };
         }
         if let Some(n) = o.cameras {
             self.set_camera_count(n)?;
@@ -448,6 +457,27 @@ impl Scene {
         match &self.motion {
             MotionSpec::Dance(d) => d.check().map_err(|m| self.invalid("motion", &m))?,
             MotionSpec::Bvh(b) => b.check().map_err(|m| self.invalid("motion", &m))?,
+            MotionSpec::C3d(c) => {
+                c.check().map_err(|m| self.invalid("motion", &m))?;
+                // The file's markers are the subject: nothing else may move them or reshape
+                // the body (its scale is fitted to them unless `scale` is given).
+                let s = &self.subject;
+                for (field, set) in [
+                    ("subject.limb_length_pct", s.limb_length_pct != 0.0),
+                    ("subject.marker_offset_mm", s.marker_offset_mm != 0.0),
+                    ("subject.stature_m", s.stature_m.is_some()),
+                    ("subject.segment_pct", s.segment_pct != 0.0),
+                    ("subject.skin_offset_mm", s.skin_offset_mm != 0.0),
+                    ("subject.misplaced_share", s.misplaced_share != 0.0),
+                ] {
+                    if set {
+                        return Err(self.invalid(
+                            field,
+                            "has no effect with C3D playback: the file's markers are the subject (leave it out)",
+                        ));
+                    }
+                }
+            }
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let sub = &self.subject;

@@ -10,6 +10,7 @@
 //! detector, the image it thresholded (noise and false alarms in); with the analytic one, the
 //! clean render of all markers, which uses no random numbers, so the detections are the same
 //! as without images.
+use crate::c3d_motion::{self, C3dPlayback};
 use crate::choreography;
 use crate::detect::{detect, CameraFrame};
 use crate::events::Schedule;
@@ -52,12 +53,36 @@ pub fn simulate_with_images(
 }
 
 fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn Fn(usize) + Sync)) -> Result<Sequence> {
-    let nominal = scene.build_subject()?;
-    let varied = population::vary(&scene.subject, &nominal, scene.seed)?;
-    let subject = varied.as_ref().map_or(&nominal, |v| &v.subject);
+    let scene_model = scene.build_subject()?;
+    let n = scene.frames();
+    // C3D playback brings its own body and marker set (the file's markers).
+    let playback: Option<C3dPlayback> = match &scene.motion {
+        MotionSpec::C3d(cfg) => {
+            let scale = (scene.subject.scale != 1.0).then_some(scene.subject.scale);
+            Some(c3d_motion::play(
+                &scene_model,
+                cfg,
+                &scene.path,
+                &scene.dir,
+                scene.fps,
+                n,
+                scale,
+            )?)
+        }
+        _ => None,
+    };
+    let nominal = playback.as_ref().map_or(&scene_model, |p| &p.nominal);
+    let varied = match playback {
+        Some(_) => None,
+        None => population::vary(&scene.subject, nominal, scene.seed)?,
+    };
+    let subject = match (&playback, &varied) {
+        (Some(p), _) => &p.subject,
+        (None, Some(v)) => &v.subject,
+        (None, None) => nominal,
+    };
     let (rig, rig_drawn) = scene.build_rig_drawn()?;
     let sensor = scene.sensor.drawn(scene.seed);
-    let n = scene.frames();
     let (poses, start, asked) = match &scene.motion {
         MotionSpec::Dance(cfg) => {
             let dance = choreography::choreograph(subject, cfg, scene.fps, scene.duration, scene.seed);
@@ -66,6 +91,10 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
         MotionSpec::Bvh(cfg) => {
             let (frames, start) = crate::bvh::play(subject, cfg, &scene.dir, scene.fps, scene.duration, scene.seed)?;
             (frames, start, cfg.start_pose)
+        }
+        MotionSpec::C3d(_) => {
+            let p = playback.as_ref().expect("played above");
+            (p.poses.clone(), Start::a_pose(), StartPose::APose)
         }
     };
     let schedule = if scene.events.is_off() {
@@ -97,6 +126,7 @@ fn simulate_inner(scene: &Scene, sink: Option<&ImageSink<'_>>, progress: &(dyn F
                 schedule: &schedule,
                 subject,
                 rig: &rig,
+                playback: playback.as_ref(),
             };
             simulate_chunk(&ctx, ci * CHUNK, chunk, images.as_ref(), progress)
         })
@@ -182,6 +212,8 @@ struct Context<'a> {
     schedule: &'a Schedule,
     subject: &'a Subject,
     rig: &'a Rig,
+    /// C3D playback: the markers the cameras see and where the file has them.
+    playback: Option<&'a C3dPlayback>,
 }
 
 /// What a chunk needs to render: the cameras' rays and where the images go.
@@ -255,13 +287,32 @@ fn simulate_chunk(
         None => None,
     };
     let mut out = Vec::with_capacity(poses.len());
+    let nc = rig.cameras.len();
     for (k, q) in poses.iter().enumerate() {
+        let frame = first + k;
         subject.set_pose(&mut data, q);
-        let markers = subject.markers(&data);
         let shapes = subject.shapes(&data);
         occluder.update(&shapes);
-        let frame = first + k;
-        let mut visibility = occluder.visibility(&markers, &rig.cameras);
+        let (markers, mut visibility) = match ctx.playback {
+            None => {
+                let markers = subject.markers(&data);
+                let visibility = occluder.visibility(&markers, &rig.cameras);
+                (markers, visibility)
+            }
+            // The file's markers, tested for occlusion from outside the fitted body; a marker
+            // in a gap is seen by no camera.
+            Some(p) => {
+                let markers = p.markers[frame].clone();
+                let probes: Vec<Point3<f64>> = markers.iter().map(|m| c3d_motion::outside(&shapes, m)).collect();
+                let mut visibility = occluder.visibility(&probes, &rig.cameras);
+                for (m, &seen) in p.seen[frame].iter().enumerate() {
+                    if !seen {
+                        visibility[m * nc..(m + 1) * nc].fill(false);
+                    }
+                }
+                (markers, visibility)
+            }
+        };
         // An exit or a total occlusion: no camera sees any marker (false alarms go on).
         let hidden = ctx.schedule.hidden(frame);
         if hidden {
@@ -269,7 +320,6 @@ fn simulate_chunk(
         }
         let mut rng = ChaCha8Rng::seed_from_u64(scene.seed ^ DETECT_SALT);
         rng.set_stream(frame as u64);
-        let nc = rig.cameras.len();
         let mut cameras: Vec<CameraFrame> = match imaging.as_mut() {
             None => rig
                 .cameras
