@@ -477,6 +477,12 @@ impl Scene {
                         ));
                     }
                 }
+                if self.sensor.detector == Detector::Image {
+                    return Err(self.invalid(
+                        "sensor.detector",
+                        "the image detector would render a C3D gap's marker at its fitted place; use \"analytic\" with C3D playback",
+                    ));
+                }
             }
         }
         let positive = |v: f64| v.is_finite() && v > 0.0;
