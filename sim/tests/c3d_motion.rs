@@ -198,34 +198,6 @@ fn the_fitted_body_stays_on_the_markers() {
         q(0.9),
         q(0.99)
     );
-    if std::env::var("C3D_DIAG").is_ok() {
-        let mut dd = play.subject.data();
-        for m in 0..40 {
-            let mut v: Vec<f64> = play
-                .poses
-                .iter()
-                .zip(&play.markers)
-                .map(|(qp, ms)| {
-                    play.subject.set_pose(&mut dd, qp);
-                    (play.subject.markers(&dd)[m] - ms[m]).norm()
-                })
-                .collect();
-            v.sort_by(f64::total_cmp);
-            let b = play.subject.model.id_to_name(
-                mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY,
-                play.subject.marker_bodies[m],
-            );
-            eprintln!(
-                "{m:2} {} {:?} p50 {:.3} p95 {:.3} max {:.3} z0 {:.2}",
-                play.labels[m],
-                b,
-                v[v.len() / 2],
-                v[v.len() * 95 / 100],
-                v[v.len() - 1],
-                play.markers[0][m].z
-            );
-        }
-    }
     assert!(q(0.5) < 0.03, "median {} m", q(0.5));
     assert!(q(0.9) < 0.07, "90th percentile {} m", q(0.9));
     assert!((0.85..=1.15).contains(&play.scale));
@@ -304,4 +276,38 @@ fn a_mapped_marker_takes_the_site_name_and_bad_settings_name_their_field() {
         .unwrap()
         .to_string();
     assert!(e.contains("none.c3d"), "{e}");
+}
+
+#[test]
+fn another_up_axis_and_unit_give_the_same_heights() {
+    // Dance1 turned so that its vertical is −y, written in metres: the detected axis is −y,
+    // and every marker's height and distance from the vertical through the path's centre are
+    // those of the original (the placement differs by a turn about z at most).
+    let mut c3d = c3dio::C3d::load_path(dance1()).unwrap();
+    for f in 0..c3d.points.rows() {
+        for m in 0..c3d.points.cols() {
+            let [x, y, z] = c3d.points[f][m].point;
+            c3d.points[f][m].point = [y / 1000.0, -x / 1000.0, z / 1000.0];
+        }
+    }
+    c3d.points.units = ['m', ' ', ' ', ' '];
+    let dir = tempfile::tempdir().unwrap();
+    let turned = dir.path().join("turned.c3d");
+    c3d.write_path(turned.clone()).unwrap();
+    let run = |file: &Path| {
+        let text = scene_text(file, 50.0, 2.0, 2, "", IDEAL);
+        let scene = Scene::from_toml(&dir.path().join("scene.toml"), &text).unwrap();
+        simulate(&scene, &|_| {}).unwrap()
+    };
+    let (a, b) = (run(&dance1()), run(&turned));
+    let mut worst: f64 = 0.0;
+    for (fa, fb) in a.truth.markers.iter().zip(&b.truth.markers) {
+        for (p, q) in fa.iter().zip(fb) {
+            worst = worst.max((p.z - q.z).abs()).max((p.xy().coords.norm() - q.xy().coords.norm()).abs());
+        }
+    }
+    assert!(worst < 1e-5, "{worst} m");
+    let f = c3d_motion::C3dFile::load(&turned).unwrap();
+    assert_eq!(c3d_motion::detect_up(&f.frames), Some((1, -1)));
+    assert!((f.frames[0][0].unwrap().y + 1.727).abs() < 0.01, "read in metres");
 }
