@@ -303,7 +303,9 @@ fn another_up_axis_and_unit_give_the_same_heights() {
     let mut worst: f64 = 0.0;
     for (fa, fb) in a.truth.markers.iter().zip(&b.truth.markers) {
         for (p, q) in fa.iter().zip(fb) {
-            worst = worst.max((p.z - q.z).abs()).max((p.xy().coords.norm() - q.xy().coords.norm()).abs());
+            worst = worst
+                .max((p.z - q.z).abs())
+                .max((p.xy().coords.norm() - q.xy().coords.norm()).abs());
         }
     }
     assert!(worst < 1e-5, "{worst} m");
