@@ -35,16 +35,11 @@ fn svg_size(text: &str) -> Option<(u32, u32)> {
         .and(Some((attr("width")?, attr("height")?)))
 }
 
-/// Detections per camera in `frame` of a sequence's `detections.csv`.
+/// Detections per camera in `frame` of a sequence (read through the model's sequence reader).
 fn detections_in(seq: &Path, frame: usize, cameras: usize) -> Vec<usize> {
-    let text = std::fs::read_to_string(seq.join("observations/detections.csv")).unwrap();
-    let mut n = vec![0; cameras];
-    for line in text.lines().skip(1) {
-        let v: Vec<&str> = line.split(',').collect();
-        if v[0].parse::<usize>().unwrap() == frame {
-            n[v[1].parse::<usize>().unwrap()] += 1;
-        }
-    }
+    let s = trellis_model::ObservedSequence::load(seq).unwrap();
+    let n: Vec<usize> = s.observations.frames[frame].cameras.iter().map(Vec::len).collect();
+    assert_eq!(n.len(), cameras);
     n
 }
 

@@ -12,23 +12,15 @@
 //! right ankle. The test first checks that premise against the truth, so a change to the
 //! simulator that moves the moment fails with a clear message; `trellis dev find-toe
 //! SEQDIR...` (docs/dev-tools.md) lists such moments in other sequences.
-use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
+use trellis_model::truth::Label;
 use trellis_model::ObservedSequence;
 use trellis_tracker::{Tracker, TrackerConfig};
 
 const SEED: &str = "40";
 const K: usize = 80;
 const CAMERA: usize = 0;
-
-fn csv(path: &Path) -> Vec<Vec<String>> {
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect()
-}
 
 /// Tracks with `cfg`; returns the label (marker index) of detection `d` of frame K by the
 /// best hypothesis of frame K, by the best path once frame K + 1 is in, and at the end.
@@ -72,41 +64,28 @@ fn the_mht_revises_the_reappearing_toe_that_the_single_hypothesis_tracker_calls_
 
     // The premise, from the truth: at frame K the camera sees the right toe, which it did not
     // see at K − 1, and does not see the right ankle, which the body hides.
-    let labels: HashMap<(usize, usize, usize), String> = csv(&seq.join("truth/labels.csv"))
-        .into_iter()
-        .skip(1)
-        .map(|r| {
-            (
-                (r[0].parse().unwrap(), r[1].parse().unwrap(), r[2].parse().unwrap()),
-                r[3].clone(),
-            )
-        })
-        .collect();
-    let label = |f: usize, d: usize| labels.get(&(f, CAMERA, d)).map(String::as_str);
-    let d = (0..40)
-        .find(|&d| label(K, d) == Some("RTOE"))
+    let obs = ObservedSequence::load(&seq).unwrap();
+    let truth = obs.load_truth(&seq).unwrap();
+    let marker = |name: &str| obs.meta.markers.iter().position(|m| m == name).unwrap();
+    let (toe, ank) = (marker("RTOE"), marker("RANK"));
+    let is_toe = |l: &Label| matches!(l, Label::Markers(ms) if ms.contains(&toe));
+    let d = truth.labels[K][CAMERA]
+        .iter()
+        .position(is_toe)
         .expect("premise: the camera sees RTOE at frame K");
     assert!(
-        (0..40).all(|e| label(K - 1, e) != Some("RTOE")),
+        !truth.labels[K - 1][CAMERA].iter().any(is_toe),
         "premise: RTOE reappears at frame K"
     );
-    let vis = csv(&seq.join("truth/visibility.csv"));
-    let ank = vis[0].iter().position(|h| h == "RANK").unwrap();
-    let row = vis
-        .iter()
-        .find(|r| r[0] == K.to_string() && r[1] == CAMERA.to_string())
-        .unwrap();
-    assert_eq!(row[ank], "0", "premise: RANK is occluded in the camera at frame K");
+    let cameras = obs.rig.cameras.len();
+    assert!(
+        !truth.visibility[K][ank * cameras + CAMERA],
+        "premise: RANK is occluded in the camera at frame K"
+    );
     // … and next to where the ankle is (about the toe–ankle distance, as the camera sees it).
-    let obs = ObservedSequence::load(&seq).unwrap();
     let cam = &obs.rig.cameras[CAMERA];
-    let ankle = csv(&seq.join("truth/markers.csv"))
-        .into_iter()
-        .find(|r| r[0] == K.to_string() && r[1] == "RANK")
-        .map(|r| nalgebra::Point3::new(r[2].parse().unwrap(), r[3].parse().unwrap(), r[4].parse().unwrap()))
-        .unwrap();
     let toe_uv = obs.observations.frames[K].cameras[CAMERA][d];
-    let gap = (toe_uv - cam.project(&ankle).unwrap()).norm();
+    let gap = (toe_uv - cam.project(&truth.markers[K][ank]).unwrap()).norm();
     assert!(
         gap < 20.0,
         "premise: the toe's detection is {gap:.1} px from the hidden ankle"

@@ -2,7 +2,7 @@
 //! or a simulated sequence's truth — so generated dances can be held against real ones.
 use nalgebra::Point3;
 use std::path::Path;
-use trellis_model::error::{read_to_string, Error, Result};
+use trellis_model::error::{Error, Result};
 use trellis_sim::choreography::{motion_stats, MotionStats};
 
 /// Marker trajectories in metres (frame-major; NaN where a marker is missing) and the rate.
@@ -54,29 +54,15 @@ pub fn read_c3d(path: &Path) -> Result<Recording> {
     })
 }
 
-/// Reads a simulated sequence's `truth/markers.csv` and its frame rate.
+/// Reads a simulated sequence's true marker positions and its frame rate (through the model's
+/// truth reader).
 pub fn read_sequence(dir: &Path) -> Result<Recording> {
     let meta = trellis_model::Meta::load(&dir.join("observations/meta.toml"))?;
-    let path = dir.join("truth/markers.csv");
-    let text = read_to_string(&path)?;
-    let n = meta.markers.len();
-    let mut markers = vec![vec![Point3::new(f64::NAN, f64::NAN, f64::NAN); n]; meta.frames];
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<&str> = line.split(',').collect();
-        let bad = || Error::parse(&path, i + 1, "expected frame,marker,x,y,z");
-        if v.len() != 5 {
-            return Err(bad());
-        }
-        let f: usize = v[0].parse().map_err(|_| bad())?;
-        let m = meta.markers.iter().position(|x| x == v[1]).ok_or_else(bad)?;
-        let xyz: Vec<f64> = v[2..]
-            .iter()
-            .map(|s| s.parse::<f64>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|_| bad())?;
-        *markers.get_mut(f).and_then(|r| r.get_mut(m)).ok_or_else(bad)? = Point3::new(xyz[0], xyz[1], xyz[2]);
-    }
-    Ok(Recording { markers, fps: meta.fps })
+    let truth = trellis_model::Truth::load(&dir.join("truth"), meta.frames, meta.cameras.len(), &meta.markers)?;
+    Ok(Recording {
+        markers: truth.markers,
+        fps: meta.fps,
+    })
 }
 
 /// A BVH file's motion as the markers of the full-body humanoid it is retargeted onto (BVH

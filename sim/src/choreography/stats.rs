@@ -1,5 +1,5 @@
 //! Marker speed and acceleration percentiles, the realism yardstick for generated motion
-//! (compare a real dance: `../shared/data/Dance1.c3d`, 40 markers at 65 Hz, gives speed p50
+//! (compare a real dance: `tests/data/Dance1.c3d`, 40 markers at 65 Hz, gives speed p50
 //! 0.40, p95 1.40 m/s and acceleration p50 3.7, p95 14.8 m/s²).
 use nalgebra::Point3;
 use serde::Serialize;
