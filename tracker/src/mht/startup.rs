@@ -21,6 +21,10 @@ pub(super) const WIDE: [f64; 5] = [0.25, 0.12, 0.06, 0.03, 0.015];
 const HEADINGS: usize = 12;
 /// Std (rad) of the start-up prior on the joints around the A-pose (the root is free).
 const START_JOINT_STD: f64 = 0.3;
+/// Shoulder abductions (degrees) of the standing poses a first start-up also seeds from, beside
+/// the A-pose's 40°: arms hanging down, and the T-pose. People stand in any of them, and a
+/// pose 0.6 rad from the seed is beyond the start-up prior's reach.
+const OTHER_STANDING_ABDUCTIONS_DEG: [f64; 2] = [7.0, 90.0];
 /// Stds of a refresh's prior around its seed: root position (m), root rotation (rad), joints
 /// (rad).
 const REFRESH_STD: [f64; 3] = [0.1, 0.2, 0.5];
@@ -131,7 +135,19 @@ impl Context {
         };
         let mut std = vec![START_JOINT_STD; s.nv];
         std[..6].iter_mut().for_each(|v| *v = f64::INFINITY);
-        let kinds = if recent.is_some() { 2 } else { 1 };
+        // Seeds: the A-pose at every heading; after a loss the last pose's joints, else the
+        // other standing poses, at every heading too.
+        let shoulders: Vec<_> = ["l_shoulder_abd", "r_shoulder_abd"]
+            .iter()
+            .filter_map(|n| s.joint(n))
+            .collect();
+        let kinds = if recent.is_some() {
+            2
+        } else if shoulders.is_empty() {
+            1
+        } else {
+            1 + OTHER_STANDING_ABDUCTIONS_DEG.len()
+        };
         let mut fresh: Vec<Candidate> = (0..HEADINGS * kinds)
             .into_par_iter()
             .map_init(
@@ -139,8 +155,16 @@ impl Context {
                 |solver, i| {
                     let heading = (i % HEADINGS) as f64 * TAU / HEADINGS as f64;
                     let mut seed = s.a_pose(centre.x, centre.y, heading);
-                    if let (Some(r), true) = (recent, i >= HEADINGS) {
-                        seed[7..].copy_from_slice(&r[7..]);
+                    let kind = i / HEADINGS;
+                    match recent {
+                        Some(r) if kind == 1 => seed[7..].copy_from_slice(&r[7..]),
+                        None if kind >= 1 => {
+                            let abd = OTHER_STANDING_ABDUCTIONS_DEG[kind - 1].to_radians();
+                            for j in &shoulders {
+                                seed[j.qpos] = abd.clamp(j.range[0], j.range[1]);
+                            }
+                        }
+                        _ => {}
                     }
                     self.start_from(solver, frame, seed, &std, base, parent, (usize::MAX, i))
                 },
