@@ -1,9 +1,10 @@
 //! Trellis model: the vocabulary every layer speaks, and nothing else — cameras and lens
-//! distortion, rigs and their file formats (`rig.toml`, Qualisys `.qca`), the subject (an MJCF
+//! distortion, rigs and their file formats (`rig.toml`, Qualisys `.qca`, the Pose2Sim/anipose calibration TOML), the subject (an MJCF
 //! body with marker sets, and its body shapes), the sequence folder (observations and truth)
 //! and the result folder, each with one reader and one writer, and the shared error type.
 //! It depends on no other Trellis crate: the simulator, the tracker and the bench all build
 //! on it, and none of them needs another's internals to read the others' files.
+pub mod calibration_toml;
 pub mod camera;
 pub mod detections;
 pub mod error;

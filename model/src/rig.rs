@@ -73,12 +73,16 @@ impl Rig {
     }
 
     /// Loads a rig: a Qualisys calibration ([`crate::qca`]) when the file name ends in `.qca` or `.qca.txt`,
-    /// the Trellis TOML format otherwise.
+    /// a Pose2Sim/anipose calibration ([`crate::calibration_toml`]) when the TOML's tables hold
+    /// a `matrix`, the Trellis TOML format otherwise.
     pub fn load(path: &Path) -> Result<Rig> {
         if crate::qca::is_qca_path(path) {
             return crate::qca::load(path);
         }
         let text = read_to_string(path)?;
+        if crate::calibration_toml::is_calibration_toml(&text) {
+            return crate::calibration_toml::parse(path, &text);
+        }
         Rig::from_toml(path, &text)
     }
 
@@ -210,6 +214,19 @@ mod tests {
             let (ua, ub) = (a.project(&p).unwrap(), b.project(&p).unwrap());
             assert!((ua - ub).norm() < 1e-9);
         }
+    }
+
+    /// A hand-written rig.toml: a camera at (0, −4, 1) looking along +y, level; the point
+    /// (0.5, 0, 1.2) is 4 m ahead, 0.5 m right, 0.2 m up: u = 800 · 0.5 / 4 + 319.5 = 419.5,
+    /// v = 239.5 − 800 · 0.2 / 4 = 199.5.
+    #[test]
+    fn rig_toml_projects_a_known_point_in_closed_form() {
+        let text = "[[camera]]\nname = \"front\"\nwidth = 640\nheight = 480\nfx = 800.0\nfy = 800.0\n\
+                    cx = 319.5\ncy = 239.5\nposition = [0.0, -4.0, 1.0]\n\
+                    rotation = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]\n";
+        let rig = Rig::from_toml(&PathBuf::from("r.toml"), text).unwrap();
+        let uv = rig.cameras[0].project(&Point3::new(0.5, 0.0, 1.2)).unwrap();
+        assert!((uv.x - 419.5).abs() < 1e-9 && (uv.y - 199.5).abs() < 1e-9, "{uv}");
     }
 
     #[test]
