@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent set-up for a fresh Debian machine: Embree and the DejaVu font (for PNG figures)
 # from apt, the MuJoCo 3.17.0 shared library from the PyPI wheel (mujoco-rs 7.0.0 checks that
-# exact version at model load), and the Python C3D reader the end-to-end tests use. Safe to
+# exact version at model load), and the Python C3D and BVH readers the end-to-end tests use. Safe to
 # run again: it does nothing when everything is already in place.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -43,4 +43,8 @@ ln -sfn "libmujoco.so.$MUJOCO_VERSION" "$LIBDIR/libmujoco.so"
 if [ "${TRELLIS_SKIP_PY:-0}" != 1 ] && ! python3 -c "import c3d" 2>/dev/null; then
   echo "setup: installing the Python 'c3d' reader (PyPI) for the C3D round-trip test"
   python3 -m pip install -q c3d || echo "setup: warning: could not install 'c3d'; that test will be skipped"
+fi
+if [ "${TRELLIS_SKIP_PY:-0}" != 1 ] && ! python3 -c "import bvh" 2>/dev/null; then
+  echo "setup: installing the Python 'bvh' reader (PyPI) for the pose.bvh test"
+  python3 -m pip install -q bvh || echo "setup: warning: could not install 'bvh'; that test will fail"
 fi

@@ -4,7 +4,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use trellis_model::result::{write_results, Summary};
+use trellis_model::result::{check_result_dir, write_results, Measured, Summary};
 use trellis_model::ObservedSequence;
 use trellis_model::Sequence;
 use trellis_model::Staging;
@@ -46,7 +46,8 @@ pub struct SimulateArgs {
     /// Probability that a visible marker is detected [default: the scene's, 0.95 if unset].
     #[arg(long, allow_negative_numbers = true)]
     pub detect_prob: Option<f64>,
-    /// Use this rig file (rig.toml format) instead of the scene's rig.
+    /// Use this rig file instead of the scene's rig: a rig.toml, a Qualisys calibration
+    /// (.qca, .qca.txt) or a Pose2Sim/anipose calibration TOML.
     #[arg(long)]
     pub rig: Option<PathBuf>,
     /// Play this BVH file (retargeted onto the subject, after a 1 s blend from the A-pose)
@@ -58,6 +59,46 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub images: bool,
 }
+
+/// Checks the overrides a command line gives a scene, naming the flag (the scene's own
+/// values are checked, naming the scene file, when it loads).
+pub fn check_overrides(o: &Overrides) -> Result<()> {
+    let positive = |v: Option<f64>, flag: &str, what: &str| match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => anyhow::bail!("{flag} {x}: must be a positive number {what}"),
+        _ => Ok(()),
+    };
+    positive(o.fps, "--fps", "(Hz)")?;
+    positive(o.duration, "--duration", "(s)")?;
+    if let Some(x) = o.noise_px {
+        if !(x.is_finite() && (0.0..=MAX_NOISE_PX).contains(&x)) {
+            anyhow::bail!("--noise {x}: must be a number of pixels from 0 to {MAX_NOISE_PX}");
+        }
+    }
+    if let Some(x) = o.detect_prob {
+        if !(0.0..=1.0).contains(&x) {
+            anyhow::bail!("--detect-prob {x}: must be a probability from 0 to 1");
+        }
+    }
+    if let Some(x) = o.false_alarms {
+        if !(x.is_finite() && (0.0..=MAX_FALSE_ALARMS).contains(&x)) {
+            anyhow::bail!("--false-alarms {x}: must be a number from 0 to {MAX_FALSE_ALARMS} per camera-frame");
+        }
+    }
+    if let Some(n) = o.cameras {
+        if !(1..=MAX_CAMERAS).contains(&n) {
+            anyhow::bail!("--cameras {n}: must be from 1 to {MAX_CAMERAS}");
+        }
+    }
+    Ok(())
+}
+
+/// Upper limits of the sizes and rates a command line may ask for (see each flag's help).
+pub const MAX_STATES: usize = 64;
+pub const MAX_HYPOTHESES: usize = 64;
+pub const MAX_LAG: usize = 1000;
+pub const MAX_FALSE_ALARMS: f64 = 1000.0;
+pub const MAX_NOISE_PX: f64 = 100.0;
+pub const MAX_CAMERAS: usize = 64;
 
 impl SimulateArgs {
     fn overrides(&self) -> Overrides {
@@ -78,8 +119,11 @@ impl SimulateArgs {
 pub fn progress_bar(len: usize, what: &str) -> ProgressBar {
     let pb = ProgressBar::new(len as u64);
     pb.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({per_sec}, eta {eta})")
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} frames ({rate} frames/s, eta {eta})")
             .expect("valid template")
+            .with_key("rate", |s: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = write!(w, "{:.0}", s.per_sec());
+            })
             .progress_chars("=> "),
     );
     pb.set_message(what.to_string());
@@ -89,6 +133,7 @@ pub fn progress_bar(len: usize, what: &str) -> ProgressBar {
 /// Loads a scene, applies overrides, simulates and writes the folder atomically; with
 /// `images`, also renders and writes every camera-frame under `images/`.
 pub fn simulate_to(scene_path: &Path, overrides: &Overrides, out: &Path, images: bool) -> Result<Sequence> {
+    check_overrides(overrides)?;
     let mut scene = Scene::load(scene_path)?;
     scene.apply(overrides)?;
     let staging = Staging::new(out)?;
@@ -148,7 +193,7 @@ pub fn print_summary(seq: &Sequence, out: &Path, secs: f64) {
     println!(
         "  {} frames at {} Hz ({:.1} s), {} cameras, {} markers",
         m.frames,
-        m.fps,
+        rate(m.fps),
         m.frames as f64 / m.fps,
         cams,
         m.markers.len()
@@ -170,13 +215,19 @@ pub fn print_summary(seq: &Sequence, out: &Path, secs: f64) {
     );
 }
 
-/// Which tracker `trellis track` runs.
+/// A rate for people: at most three decimals, trailing zeros dropped (25, 12.5, 65.036).
+pub fn rate(hz: f64) -> String {
+    let s = format!("{hz:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
 
 #[derive(Args)]
 pub struct TrackArgs {
     /// Sequence folder (only its observations/ are read).
     pub seqdir: PathBuf,
-    /// Result folder: labels.csv, pose.csv, markers.c3d, summary.json.
+    /// Result folder: labels.csv, labels_online.csv, pose.csv, pose.bvh, markers.c3d,
+    /// subject.xml, summary.json. Built beside it and renamed into place; an earlier result
+    /// there is replaced, any other folder (the input above all) refused.
     #[arg(long)]
     pub out: PathBuf,
     /// The tracker: `mht` (I and J below), `sht` (I = J = 1, every other mechanism on: the
@@ -187,23 +238,24 @@ pub struct TrackArgs {
     /// prediction-covariance).
     #[arg(long, default_value = "mht", value_parser = parse_tracker)]
     pub tracker: TrackerKind,
-    /// I: state hypotheses kept per frame (1 with --hypotheses 1 is the single-hypothesis baseline).
+    /// I: state hypotheses kept per frame, 1 to 64 (1 with --hypotheses 1 is the
+    /// single-hypothesis baseline).
     #[arg(long, default_value_t = TrackerConfig::default().states)]
     pub states: usize,
-    /// J: association hypotheses tried per state.
+    /// J: association hypotheses tried per state, 1 to 64.
     #[arg(long, default_value_t = TrackerConfig::default().hypotheses)]
     pub hypotheses: usize,
-    /// Fixed lag L (frames) of the online output written to labels_online.csv.
+    /// Fixed lag L (frames, 0 to 1000) of the online output written to labels_online.csv.
     #[arg(long, default_value_t = TrackerConfig::default().lag)]
     pub lag: usize,
-    /// Expected false alarms per camera-frame the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().association.false_alarms)]
+    /// Expected false alarms per camera-frame the tracker assumes, 0 to 1000.
+    #[arg(long, default_value_t = TrackerConfig::default().association.false_alarms, allow_negative_numbers = true)]
     pub false_alarms: f64,
-    /// Detection noise σ (px) the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().solver.sigma_px)]
+    /// Detection noise σ (px) the tracker assumes: more than 0, at most 100.
+    #[arg(long, default_value_t = TrackerConfig::default().solver.sigma_px, allow_negative_numbers = true)]
     pub noise: f64,
-    /// Detection probability λ_D the tracker assumes.
-    #[arg(long, default_value_t = TrackerConfig::default().visibility.detect_prob)]
+    /// Detection probability λ_D the tracker assumes: more than 0, at most 1.
+    #[arg(long, default_value_t = TrackerConfig::default().visibility.detect_prob, allow_negative_numbers = true)]
     pub detect_prob: f64,
     /// The paper's likelihood alone: no prior holding joints near the prediction.
     #[arg(long)]
@@ -215,8 +267,9 @@ pub struct TrackArgs {
     /// likelihood's visibility terms.
     #[arg(long)]
     pub no_visibility_solve: bool,
-    /// Track with this rig instead of the folder's observations/rig.toml: a rig.toml or a
-    /// Qualisys calibration (.qca, .qca.txt) with the same cameras.
+    /// Track with this rig instead of the folder's observations/rig.toml: a rig.toml, a
+    /// Qualisys calibration (.qca, .qca.txt) or a Pose2Sim/anipose calibration TOML, with the
+    /// same cameras.
     #[arg(long, value_name = "FILE")]
     pub rig: Option<PathBuf>,
     /// Start from this subject model (MJCF) instead of the folder's observations/subject.xml,
@@ -226,6 +279,10 @@ pub struct TrackArgs {
     /// Take the subject model as exact: no fit of its stature, segments and marker placement.
     #[arg(long)]
     pub no_shape_fit: bool,
+    /// In markers.c3d, write the skeleton's estimate of a marker no detection measured as a
+    /// valid (modelled, residual 0) point instead of a gap (residual −1).
+    #[arg(long)]
+    pub fill_gaps: bool,
 }
 
 /// `--tracker NAME` and `--trackers A,B`: a tracker the tracker crate knows.
@@ -234,13 +291,49 @@ pub fn parse_tracker(s: &str) -> std::result::Result<TrackerKind, String> {
 }
 
 impl TrackArgs {
+    /// Checks every setting against its range, naming the flag, before any work.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_STATES).contains(&self.states) {
+            anyhow::bail!("--states {}: must be from 1 to {MAX_STATES}", self.states);
+        }
+        if !(1..=MAX_HYPOTHESES).contains(&self.hypotheses) {
+            anyhow::bail!("--hypotheses {}: must be from 1 to {MAX_HYPOTHESES}", self.hypotheses);
+        }
+        if self.lag > MAX_LAG {
+            anyhow::bail!("--lag {}: must be from 0 to {MAX_LAG} frames", self.lag);
+        }
+        if !(self.noise.is_finite() && self.noise > 0.0 && self.noise <= MAX_NOISE_PX) {
+            anyhow::bail!(
+                "--noise {}: must be more than 0 and at most {MAX_NOISE_PX} px",
+                self.noise
+            );
+        }
+        if !(self.detect_prob > 0.0 && self.detect_prob <= 1.0) {
+            anyhow::bail!(
+                "--detect-prob {}: must be a probability more than 0 and at most 1",
+                self.detect_prob
+            );
+        }
+        if !(self.false_alarms.is_finite() && (0.0..=MAX_FALSE_ALARMS).contains(&self.false_alarms)) {
+            anyhow::bail!(
+                "--false-alarms {}: must be from 0 to {MAX_FALSE_ALARMS} per camera-frame",
+                self.false_alarms
+            );
+        }
+        check_result_dir(&self.out)?;
+        if same_folder(&self.out, &self.seqdir) {
+            anyhow::bail!("--out {}: is the input sequence folder", self.out.display());
+        }
+        Ok(())
+    }
+
     /// The MHT's configuration: the tracker's own, with I and J from the flags for `mht` and
     /// its ablations, and the sensor and switches the flags give.
     pub fn config(&self) -> TrackerConfig {
         let mut cfg = self.tracker.config().unwrap_or_default();
         if matches!(self.tracker, TrackerKind::Mht | TrackerKind::MhtWithout(_)) {
-            cfg.states = self.states.max(1);
-            cfg.hypotheses = self.hypotheses.max(1);
+            cfg.states = self.states;
+            cfg.hypotheses = self.hypotheses;
         }
         cfg.lag = self.lag;
         cfg.association.false_alarms = self.false_alarms;
@@ -291,6 +384,7 @@ fn run_labeller_3d(seq: ObservedSequence, cfg: Labeller3dConfig) -> TrackRun {
 /// Tracks the sequence in `args.seqdir` with the tracker `args` choose (and the rig and
 /// subject they may override) and writes the result folder `args.out`.
 fn track_to(args: &TrackArgs) -> Result<Summary> {
+    args.validate()?;
     let (seqdir, out) = (&args.seqdir, &args.out);
     let mut seq = ObservedSequence::load(seqdir)?;
     if let Some(rig) = &args.rig {
@@ -299,14 +393,26 @@ fn track_to(args: &TrackArgs) -> Result<Summary> {
     if let Some(subject) = &args.subject {
         seq = seq.with_subject(subject).context("--subject")?;
     }
-    let fps = seq.meta.fps;
+    let (rig, observations) = (seq.rig.clone(), seq.observations.clone());
     let run = match args.tracker {
         TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
         _ => run_tracker(seq, args.config(), true),
     };
-    write_results(out, &run.best, Some(&run.online), &run.subject, fps, &run.summary)
-        .with_context(|| format!("writing {}", out.display()))?;
+    let measured = Measured {
+        rig: &rig,
+        observations: &observations,
+        fill_gaps: args.fill_gaps,
+    };
+    write_results(out, &run.best, Some(&run.online), &run.subject, &run.summary, measured)?;
     Ok(run.summary)
+}
+
+/// True when two paths name the same existing folder.
+pub fn same_folder(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
 }
 
 pub fn track(args: &TrackArgs) -> Result<()> {
@@ -384,7 +490,7 @@ pub fn stats(args: &StatsArgs) -> Result<()> {
             "{}: {} frames at {} Hz, {} markers",
             args.path.display(),
             rec.markers.len(),
-            rec.fps,
+            rate(rec.fps),
             n
         );
         println!(
@@ -408,10 +514,11 @@ pub struct BenchArgs {
     /// over it, cameras, fps, trackers, seeds) instead of sweeping one scene.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["scene", "cameras", "fps", "seeds", "trackers", "duration"])]
     pub suite: Option<PathBuf>,
-    /// Scene to sweep.
+    /// Scene to sweep (a relative path not found here is looked up in the Trellis checkout,
+    /// so the default works from any directory).
     #[arg(long, default_value = "scenes/paper.toml")]
     pub scene: PathBuf,
-    /// Camera counts (a generated rig's count is overridden).
+    /// Camera counts (a generated rig's count is overridden), each 1 to 64.
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,8")]
     pub cameras: Vec<usize>,
     /// Frame rates (Hz).
@@ -424,7 +531,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "mht,sht")]
     pub trackers: Vec<String>,
     /// Override the scene's duration (s) [default: the scene's].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Run only shard k of n (`k/n`, 1-based), for array jobs; merge with `trellis bench merge`.
     #[arg(long)]
@@ -450,14 +557,14 @@ pub struct CheckArgs {
     #[arg(long, value_name = "BASELINE.json")]
     pub check: Option<PathBuf>,
     /// Allowed drop of mean detection accuracy per cell in --check.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.01)]
     pub tolerance: f64,
     /// Also write a baseline for --check: every cell, with its floor at its worst run's
     /// detection accuracy minus --floor-margin.
     #[arg(long, value_name = "FILE")]
     pub write_baseline: Option<PathBuf>,
     /// Margin below each cell's worst run for the floors of --write-baseline.
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.02)]
     pub floor_margin: f64,
 }
 
@@ -545,6 +652,9 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         check.validate()?;
         let paths: Vec<PathBuf> = dirs.iter().map(|d| d.join("runs.csv")).collect();
         let runs = merge_runs(&paths)?;
+        if runs.is_empty() {
+            anyhow::bail!("bench merge: the runs.csv files hold no runs; nothing to merge");
+        }
         let staging = OutputDir::new(out)?;
         let cells = write_outputs(staging.path(), &runs)?;
         staging.commit()?;
@@ -555,6 +665,22 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     }
     let shard_of = args.shard.as_deref().map(parse_shard).transpose()?;
     args.check.validate()?;
+    for &n in &args.cameras {
+        check_overrides(&Overrides {
+            cameras: Some(n),
+            ..Overrides::default()
+        })?;
+    }
+    for &f in &args.fps {
+        check_overrides(&Overrides {
+            fps: Some(f),
+            ..Overrides::default()
+        })?;
+    }
+    check_overrides(&Overrides {
+        duration: args.duration,
+        ..Overrides::default()
+    })?;
     let jobs = match &args.suite {
         Some(path) => Suite::load(path)?.jobs(),
         None => {
@@ -569,7 +695,7 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             SweepSpec {
-                scene: args.scene.clone(),
+                scene: in_checkout(&args.scene),
                 cameras: args.cameras.clone(),
                 fps: args.fps.clone(),
                 seeds,
@@ -600,6 +726,17 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());
     args.check.finish(&cells)
+}
+
+/// A relative path that does not exist from here but does in the Trellis checkout (the
+/// built-in scenes): the checkout's; any other path as given.
+pub fn in_checkout(path: &Path) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    if path.is_relative() && !path.exists() && root.exists() {
+        root
+    } else {
+        path.to_path_buf()
+    }
 }
 
 /// Says once, on stderr, when figures can only be written as SVG (no font for PNG).

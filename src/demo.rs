@@ -1,7 +1,7 @@
 //! `trellis demo`: the paper's scenario end to end — simulate `scenes/paper.toml`, track it
 //! with the MHT and with I = J = 1, score both — and the paper's figures from this very run
 //! (`DIR/figures/`, see `trellis_bench::figures`), plus a small accuracy-against-cameras sweep.
-use crate::cli::{print_summary, progress_bar, run_tracker, simulate_to, warn_if_no_font};
+use crate::cli::{check_overrides, print_summary, progress_bar, run_tracker, simulate_to, warn_if_no_font};
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -10,7 +10,7 @@ use std::time::Instant;
 use trellis_bench::figures::{self, choose_frame, FrameScene, Recording};
 use trellis_bench::sweep::{parse_seeds, run_sweep, summary_markdown, write_tables, SweepSpec, TrackerKind};
 use trellis_model::error::write_atomic;
-use trellis_model::result::write_results;
+use trellis_model::result::{write_results, Measured};
 use trellis_model::ObservedSequence;
 use trellis_sim::Overrides;
 use trellis_tracker::run::{track_sequence_with, TrackRun};
@@ -22,11 +22,11 @@ pub struct DemoArgs {
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
     /// Length of the tracked sequence in seconds [default: the scene's, 20 s].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Length in seconds of each run of the accuracy-against-cameras sweep
     /// (cameras 1–4 at 25 fps, MHT and SHT).
-    #[arg(long, default_value_t = 8.0)]
+    #[arg(long, default_value_t = 8.0, allow_negative_numbers = true)]
     pub sweep_duration: f64,
     /// Seeds of that sweep: a range `1..2` (inclusive) or a list `1,2,7`.
     #[arg(long, default_value = "1..2")]
@@ -49,14 +49,45 @@ fn step(i: usize, what: &str) {
     println!("[{i}/4] {what}");
 }
 
+/// `trellis demo`: every setting is checked before anything is written, and a failure
+/// part-way removes the output folder if this run created it.
 pub fn demo(args: &DemoArgs) -> Result<()> {
+    check_overrides(&Overrides {
+        duration: args.duration,
+        ..Overrides::default()
+    })?;
+    if !(args.sweep_duration.is_finite() && args.sweep_duration > 0.0) {
+        anyhow::bail!(
+            "--sweep-duration {}: must be a positive number (s)",
+            args.sweep_duration
+        );
+    }
+    let sweep_seeds = parse_seeds(&args.sweep_seeds)
+        .with_context(|| format!("--sweep-seeds `{}`: expected `a..b` or `a,b,c`", args.sweep_seeds))?;
+    if args.sweep_duration * 25.0 < 0.5 {
+        anyhow::bail!(
+            "--sweep-duration {}: shorter than one frame at 25 fps",
+            args.sweep_duration
+        );
+    }
+    let out = &args.out;
+    if out.exists() && !out.is_dir() {
+        anyhow::bail!("--out {}: exists and is not a folder", out.display());
+    }
+    let created = !out.exists();
+    let result = run(args, sweep_seeds);
+    if result.is_err() && created {
+        let _ = std::fs::remove_dir_all(out);
+    }
+    result
+}
+
+fn run(args: &DemoArgs, sweep_seeds: Vec<u64>) -> Result<()> {
     let start = Instant::now();
     let out = &args.out;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let scene = root.join("scenes/paper.toml");
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let sweep_seeds = parse_seeds(&args.sweep_seeds)
-        .with_context(|| format!("--sweep-seeds `{}`: expected `a..b` or `a,b,c`", args.sweep_seeds))?;
     let fig_dir = out.join("figures");
     std::fs::create_dir_all(&fig_dir).with_context(|| format!("creating {}", fig_dir.display()))?;
 
@@ -81,13 +112,30 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     for w in mht.warnings.iter().take(5) {
         eprintln!("warning: {w}");
     }
-    write_results(&mht_dir, &mht.best, Some(&mht.online), &mht.subject, fps, &mht.summary)
-        .with_context(|| format!("writing {}", mht_dir.display()))?;
+    let measured = Measured {
+        rig: &rig,
+        observations: &detections,
+        fill_gaps: false,
+    };
+    write_results(
+        &mht_dir,
+        &mht.best,
+        Some(&mht.online),
+        &mht.subject,
+        &mht.summary,
+        measured,
+    )?;
     let mut sht_cfg = default.clone();
     sht_cfg.set_hypotheses(1, 1);
     let sht = run_tracker(ObservedSequence::load(&dir)?, sht_cfg, true);
-    write_results(&sht_dir, &sht.best, Some(&sht.online), &sht.subject, fps, &sht.summary)
-        .with_context(|| format!("writing {}", sht_dir.display()))?;
+    write_results(
+        &sht_dir,
+        &sht.best,
+        Some(&sht.online),
+        &sht.subject,
+        &sht.summary,
+        measured,
+    )?;
     println!();
     println!("| tracker | detection accuracy | frame accuracy | marker recall | false-alarm rejection | label swaps | 3D marker RMSE | ms/frame |");
     println!("| --- | --- | --- | --- | --- | --- | --- | --- |");

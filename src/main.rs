@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod cli;
 mod demo;
 mod dev;
+mod import;
 
 #[derive(Parser)]
 #[command(
@@ -23,6 +24,8 @@ struct Cli {
 enum Command {
     /// Simulate a scene into a sequence folder (observations/ for trackers, truth/ apart).
     Simulate(cli::SimulateArgs),
+    /// Build a sequence folder from one's own 2D detections (CSV), calibration and marker set.
+    Import(import::ImportArgs),
     /// Label every detection of a sequence with its marker (or FA) and solve the pose.
     Track(cli::TrackArgs),
     /// Score a tracking result against a sequence's truth.
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result: Result<()> = match &cli.command {
         Command::Simulate(args) => cli::simulate(args),
+        Command::Import(args) => import::import(args),
         Command::Track(args) => cli::track(args),
         Command::Score(args) => cli::score(args),
         Command::Stats(args) => cli::stats(args),

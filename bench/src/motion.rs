@@ -11,10 +11,38 @@ pub struct Recording {
     pub fps: f64,
 }
 
+/// The C3D reader's error in words: the OS's message for a read failure, else the
+/// variant's name spelt out ("InvalidHeaderStartBlock" → "invalid header start block").
+fn c3d_error(e: &c3dio::C3dParseError) -> String {
+    match e {
+        c3dio::C3dParseError::ReadError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            "the file ends early (truncated, or not C3D)".into()
+        }
+        c3dio::C3dParseError::ReadError(io) => io.to_string(),
+        other => {
+            let debug = format!("{other:?}");
+            let name = debug.split('(').next().unwrap_or(&debug);
+            let mut words = String::new();
+            for (i, ch) in name.chars().enumerate() {
+                if ch.is_uppercase() && i > 0 {
+                    words.push(' ');
+                }
+                words.extend(ch.to_lowercase());
+            }
+            words
+        }
+    }
+}
+
 /// Reads a C3D file's 3D points (units from POINT:UNITS; invalid points become NaN).
 pub fn read_c3d(path: &Path) -> Result<Recording> {
-    let c3d = c3dio::C3d::load_path(path.to_path_buf())
-        .map_err(|e| Error::Model(format!("{}: not a readable C3D file: {e:?}", path.display())))?;
+    let c3d = c3dio::C3d::load_path(path.to_path_buf()).map_err(|e| {
+        Error::Model(format!(
+            "{}: not a readable C3D file: {}",
+            path.display(),
+            c3d_error(&e)
+        ))
+    })?;
     let p = &c3d.points;
     let units: String = p.units.iter().collect();
     let scale = match units.trim() {

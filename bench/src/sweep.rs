@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use trellis_model::error::{write_atomic, Error, Result};
-use trellis_model::result::write_results;
+use trellis_model::result::{write_results, Measured};
 use trellis_model::ObservedSequence;
 use trellis_model::Staging;
 use trellis_sim::{simulate, Overrides, Scene};
@@ -139,9 +139,14 @@ fn simulate_into(job: &Job, dir: &Path) -> Result<(usize, f64)> {
 /// Tracks the sequence in `seq` into `res` with `kind`.
 fn track_into(seq: &Path, res: &Path, kind: TrackerKind) -> Result<()> {
     let input = ObservedSequence::load(seq)?;
-    let fps = input.meta.fps;
+    let (rig, observations) = (input.rig.clone(), input.observations.clone());
     let run = kind.track(input, &|| {});
-    write_results(res, &run.best, None, &run.subject, fps, &run.summary)
+    let measured = Measured {
+        rig: &rig,
+        observations: &observations,
+        fill_gaps: false,
+    };
+    write_results(res, &run.best, None, &run.subject, &run.summary, measured)
 }
 
 /// The folder name of a job's sequence and result under `runs/` when they are kept:

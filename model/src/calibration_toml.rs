@@ -54,10 +54,9 @@ pub fn parse(path: &Path, text: &str) -> Result<Rig> {
     let mut cameras = Vec::with_capacity(keys.len());
     for key in keys {
         let field = |f: &str| format!("{key}.{f}");
-        let c: CamFile = table[key]
-            .clone()
-            .try_into()
-            .map_err(|e: toml::de::Error| Error::invalid(path, key.as_str(), e.message().replace('\n', " ").trim().to_string()))?;
+        let c: CamFile = table[key].clone().try_into().map_err(|e: toml::de::Error| {
+            Error::invalid(path, key.as_str(), e.message().replace('\n', " ").trim().to_string())
+        })?;
         if c.fisheye {
             return Err(Error::invalid(
                 path,
@@ -78,10 +77,18 @@ pub fn parse(path: &Path, text: &str) -> Result<Rig> {
         }
         let (w, h) = (c.size[0], c.size[1]);
         if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0 && w <= 1e6 && h <= 1e6) {
-            return Err(Error::invalid(path, field("size"), "must be [width, height] in whole pixels"));
+            return Err(Error::invalid(
+                path,
+                field("size"),
+                "must be [width, height] in whole pixels",
+            ));
         }
         if !(k[0][0] > 0.0 && k[1][1] > 0.0) {
-            return Err(Error::invalid(path, field("matrix"), "focal lengths K[0][0], K[1][1] must be positive"));
+            return Err(Error::invalid(
+                path,
+                field("matrix"),
+                "focal lengths K[0][0], K[1][1] must be positive",
+            ));
         }
         if k[0][1] != 0.0 || k[1][0] != 0.0 || k[2] != [0.0, 0.0, 1.0] {
             return Err(Error::invalid(

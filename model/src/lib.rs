@@ -4,6 +4,8 @@
 //! and the result folder, each with one reader and one writer, and the shared error type.
 //! It depends on no other Trellis crate: the simulator, the tracker and the bench all build
 //! on it, and none of them needs another's internals to read the others' files.
+pub mod bvh_out;
+pub mod c3d_out;
 pub mod calibration_toml;
 pub mod camera;
 pub mod detections;

@@ -1,12 +1,15 @@
 //! A tracking result folder: `labels.csv` (same header as the truth's, one marker name or
 //! `FA` per detection), `labels_online.csv` (the fixed-lag output), `pose.csv` (solved qpos per
-//! frame), `markers.c3d` (solved 3D markers, the field's standard format) and
+//! frame), `pose.bvh` (the solved skeleton, [`crate::bvh_out`]), `markers.c3d` (solved 3D
+//! markers, the field's standard format, with gaps where no detection measured a marker) and
 //! `summary.json`. One writer ([`write_results`], each file atomically) and the readers the
 //! bench and the developer tools use.
+use crate::c3d_out::{self, C3dPoint};
+use crate::detections::Observations;
 use crate::error::{read_to_string, write_atomic, Error, Result};
+use crate::rig::Rig;
 use crate::subject::Subject;
 use crate::truth::{self, Label, Labels};
-use c3dio::prelude::*;
 use std::path::Path;
 
 /// A tracker's answer for one frame.
@@ -149,72 +152,184 @@ pub fn solved_markers(results: &[FrameResult], subject: &Subject) -> Vec<Option<
         .collect()
 }
 
-/// Writes the solved markers as a C3D file (floating point, millimetres). Frames without a
-/// solution (before the subject was first found) hold zeros, which C3D tools read as gaps.
+/// What a result's `markers.c3d` is measured against: the rig and the detections the
+/// labels index, and whether the skeleton's estimate fills the gaps.
+#[derive(Clone, Copy)]
+pub struct Measured<'a> {
+    pub rig: &'a Rig,
+    pub observations: &'a Observations,
+    /// Write the skeleton's estimate of an unmeasured marker as valid (residual 0, the C3D
+    /// mark of a modelled point) instead of as a gap.
+    pub fill_gaps: bool,
+}
+
+/// The C3D points of a result: per frame, per marker, valid exactly where a detection was
+/// labelled with the marker (residual: the RMS distance, in mm, from the solved marker to
+/// the rays of its labelled detections; camera mask: the cameras that saw it), else a gap
+/// (−1), or the skeleton's estimate as a modelled point (residual 0) with `fill_gaps`.
+/// Frames before the subject was found are gaps.
+pub fn c3d_points(
+    results: &[FrameResult],
+    markers: &[Option<Vec<nalgebra::Point3<f64>>>],
+    n: usize,
+    measured: Measured,
+) -> Vec<Vec<C3dPoint>> {
+    let frames = &measured.observations.frames;
+    results
+        .iter()
+        .zip(markers)
+        .enumerate()
+        .map(|(f, (r, ms))| {
+            let Some(ms) = ms else {
+                return vec![C3dPoint::GAP; n];
+            };
+            let mut sq = vec![0.0f64; n];
+            let mut count = vec![0usize; n];
+            let mut cams = vec![0u8; n];
+            for (c, labels) in r.labels.iter().enumerate() {
+                let (Some(cam), Some(dets)) = (
+                    measured.rig.cameras.get(c),
+                    frames.get(f).and_then(|fr| fr.cameras.get(c)),
+                ) else {
+                    continue;
+                };
+                for (d, l) in labels.iter().enumerate() {
+                    let (Some(m), Some(uv)) = (l, dets.get(d)) else {
+                        continue;
+                    };
+                    if *m >= n || !(uv.x.is_finite() && uv.y.is_finite()) {
+                        continue;
+                    }
+                    let dist = (ms[*m] - cam.centre()).cross(&cam.ray(uv)).norm();
+                    sq[*m] += dist * dist;
+                    count[*m] += 1;
+                    if c < 7 {
+                        cams[*m] |= 1 << c;
+                    }
+                }
+            }
+            (0..n)
+                .map(|m| {
+                    let mm = [ms[m].x * 1000.0, ms[m].y * 1000.0, ms[m].z * 1000.0];
+                    let residual_mm = if count[m] > 0 {
+                        Some((sq[m] / count[m] as f64).sqrt() * 1000.0)
+                    } else if measured.fill_gaps {
+                        Some(0.0)
+                    } else {
+                        None
+                    };
+                    C3dPoint {
+                        mm,
+                        residual_mm,
+                        cameras: cams[m],
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Writes solved markers as a C3D file (floating point, millimetres), every solved frame's
+/// markers valid (modelled, residual 0); frames without a solution are gaps. A tracking
+/// result's markers go through [`c3d_points`] instead, which tells measured from filled.
 pub fn write_c3d(
     path: &Path,
     markers: &[Option<Vec<nalgebra::Point3<f64>>>],
     names: &[String],
     fps: f64,
 ) -> Result<()> {
-    let n = names.len();
-    let mut cells = Vec::with_capacity(markers.len() * n);
-    for frame in markers {
-        for m in 0..n {
-            let mut p = MarkerPoint::default();
-            match frame {
-                Some(ms) => {
-                    let x = ms[m] * 1000.0;
-                    p.point = [x.x as f32, x.y as f32, x.z as f32];
-                    p.residual = 0.0;
-                }
-                None => p.residual = 0.0,
-            }
-            cells.push(p);
-        }
-    }
-    let mut c3d = C3d::new();
-    // The writer looks up every standard group by name.
-    for (g, d) in [
-        ("POINT", "3D points"),
-        ("ANALOG", "analog data"),
-        ("FORCE_PLATFORM", "force platforms"),
-        ("EVENT", "events"),
-        ("MANUFACTURER", "software"),
-        ("SEG", "segments"),
-    ] {
-        c3d.parameters.insert_group(g, d.to_string());
-    }
-    c3d.points.points = grid::Grid::from_vec(cells, n.max(1));
-    c3d.points.labels = names.iter().map(|s| s.chars().take(30).collect()).collect();
-    c3d.points.descriptions = names.iter().map(|_| "Trellis solved marker".to_string()).collect();
-    c3d.points.units = ['m', 'm', ' ', ' '];
-    c3d.points.frame_rate = fps as f32;
-    // Positive here; the writer stores −scale in the header to mean floating point.
-    c3d.points.scale_factor = 1.0;
-    // Readers take scale and rate from the POINT group; the writer does not add them itself.
-    c3d.parameters.insert("POINT", "SCALE", Parameter::float(-1.0));
-    c3d.parameters.insert("POINT", "RATE", Parameter::float(fps as f32));
-    c3d.points.first_frame = 1;
-    c3d.points.last_frame = markers.len().min(u16::MAX as usize) as u16;
-    let tmp = path.with_extension("tmp.c3d");
-    c3d.write_path(tmp.clone())
-        .map_err(|e| Error::Model(format!("{}: writing C3D: {e:?}", path.display())))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    let frames: Vec<Vec<C3dPoint>> = markers
+        .iter()
+        .map(|f| match f {
+            None => vec![C3dPoint::GAP; names.len()],
+            Some(ms) => ms
+                .iter()
+                .map(|p| C3dPoint {
+                    mm: [p.x * 1000.0, p.y * 1000.0, p.z * 1000.0],
+                    residual_mm: Some(0.0),
+                    cameras: 0,
+                })
+                .collect(),
+        })
+        .collect();
+    c3d_out::write(path, names, &frames, fps)
 }
 
-/// Writes the whole result folder (created if missing): the best path, the fixed-lag
-/// output as `labels_online.csv` when given, and `subject.xml`, the subject the poses are of
-/// (the tracker's calibrated body).
+/// Checks that `dir` may receive a result: missing, empty, or an earlier result (it has a
+/// `summary.json`), and not a sequence folder.
+pub fn check_result_dir(dir: &Path) -> Result<()> {
+    if dir.join("observations").exists() || dir.join("meta.toml").exists() {
+        return Err(Error::invalid(
+            dir,
+            "--out",
+            "is a sequence folder; write the result elsewhere",
+        ));
+    }
+    if dir.exists() {
+        let empty = std::fs::read_dir(dir).map(|mut d| d.next().is_none()).unwrap_or(false);
+        if !dir.is_dir() || (!empty && !dir.join("summary.json").is_file()) {
+            return Err(Error::invalid(
+                dir,
+                "--out",
+                "exists and is not a Trellis result folder (no summary.json); choose another",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Writes the whole result folder: the best path, the fixed-lag output as
+/// `labels_online.csv` when given, `pose.csv` and `pose.bvh`, `markers.c3d` (gaps and
+/// residuals from `measured`), and `subject.xml`, the subject the poses are of (the
+/// tracker's calibrated body). Built in a folder beside `dir` and renamed into place, so a
+/// failure leaves nothing; an earlier result there is replaced ([`check_result_dir`]).
 pub fn write_results(
     dir: &Path,
     results: &[FrameResult],
     online: Option<&[FrameResult]>,
     subject: &Subject,
-    fps: f64,
     summary: &Summary,
+    measured: Measured,
 ) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    check_result_dir(dir)?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "result".into());
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io(dir, e))?;
+    let written = write_result_files(&tmp, results, online, subject, summary, measured).and_then(|()| {
+        let io = |e| Error::io(dir, e);
+        if dir.exists() {
+            let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+            std::fs::rename(dir, &old).map_err(io)?;
+            std::fs::rename(&tmp, dir).map_err(io)?;
+            let _ = std::fs::remove_dir_all(&old);
+            Ok(())
+        } else {
+            std::fs::rename(&tmp, dir).map_err(io)
+        }
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written
+}
+
+fn write_result_files(
+    dir: &Path,
+    results: &[FrameResult],
+    online: Option<&[FrameResult]>,
+    subject: &Subject,
+    summary: &Summary,
+    measured: Measured,
+) -> Result<()> {
     write_atomic(
         &dir.join("labels.csv"),
         labels_csv(results, &subject.marker_names).as_bytes(),
@@ -226,12 +341,14 @@ pub fn write_results(
         )?;
     }
     write_atomic(&dir.join("pose.csv"), pose_csv(results, subject).as_bytes())?;
-    write_c3d(
-        &dir.join("markers.c3d"),
-        &solved_markers(results, subject),
-        &subject.marker_names,
-        fps,
+    let poses: Vec<Option<Vec<f64>>> = results.iter().map(|r| r.qpos.clone()).collect();
+    write_atomic(
+        &dir.join("pose.bvh"),
+        crate::bvh_out::bvh(subject, &poses, summary.fps).as_bytes(),
     )?;
+    let markers = solved_markers(results, subject);
+    let points = c3d_points(results, &markers, subject.n_markers(), measured);
+    c3d_out::write(&dir.join("markers.c3d"), &subject.marker_names, &points, summary.fps)?;
     write_atomic(&dir.join("subject.xml"), subject.xml.as_bytes())?;
     let json = serde_json::to_string_pretty(summary).expect("summary serialises");
     write_atomic(&dir.join("summary.json"), json.as_bytes())
@@ -240,6 +357,7 @@ pub fn write_results(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use c3dio::prelude::*;
     use nalgebra::Point3;
 
     #[test]
@@ -274,6 +392,9 @@ mod tests {
             (p[0] - 300.0).abs() < 1e-3 && (p[1] - 200.0).abs() < 1e-3 && (p[2] - 1000.0).abs() < 1e-3,
             "{p:?}"
         );
+        // The frame without a solution is a gap (residual −1); solved ones are valid.
+        assert!((0..3).all(|m| c3d.points[2][m].residual < 0.0));
+        assert!((0..3).all(|m| c3d.points[3][m].residual >= 0.0));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -186,8 +186,30 @@ impl Staging {
     }
 
     /// Writes the sequence into the temporary folder and moves it into place.
-    pub fn commit(mut self, seq: &Sequence) -> Result<()> {
+    pub fn commit(self, seq: &Sequence) -> Result<()> {
         write_into(&self.tmp, seq)?;
+        self.rename_into_place()
+    }
+
+    /// Writes a sequence of observations only (imported data: there is no truth) and moves
+    /// it into place.
+    pub fn commit_observations(
+        self,
+        meta: &Meta,
+        rig: &Rig,
+        subject_xml: &str,
+        observations: &Observations,
+    ) -> Result<()> {
+        let obs = self.tmp.join("observations");
+        meta.save(&obs.join("meta.toml"))?;
+        rig.save(&obs.join("rig.toml"))?;
+        write_atomic(&obs.join(&meta.subject), subject_xml.as_bytes())?;
+        observations.save(&obs.join("detections.csv"))?;
+        std::fs::remove_dir(self.tmp.join("truth")).map_err(|e| Error::io(&self.target, e))?;
+        self.rename_into_place()
+    }
+
+    fn rename_into_place(mut self) -> Result<()> {
         let io = |e| Error::io(&self.target, e);
         if self.target.exists() {
             let old = self.tmp.with_extension("old");
