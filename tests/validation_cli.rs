@@ -39,7 +39,8 @@ fn bad_settings_exit_2_name_the_flag_and_leave_nothing() {
     std::fs::create_dir(dir.join("other")).unwrap();
     std::fs::write(dir.join("other/notes.txt"), "mine").unwrap();
     std::fs::create_dir(dir.join("empty-bench")).unwrap();
-    std::fs::write(dir.join("empty-bench/runs.csv"), "").unwrap();
+    // A shard's output with the header and no runs.
+    std::fs::write(dir.join("empty-bench/runs.csv"), trellis_bench::sweep::runs_csv(&[])).unwrap();
     std::fs::write(dir.join("bad.c3d"), "not a c3d file at all").unwrap();
     let before = listing(dir);
     let seq_before = listing(&dir.join("seq"));
