@@ -7,6 +7,9 @@ use std::process::{Command, Output};
 use trellis_model::result::read_poses;
 use trellis_model::{Rig, Subject};
 
+/// The detections (camera, pixel) labelled with one marker in one frame.
+type Seen = Vec<(usize, nalgebra::Point2<f64>)>;
+
 fn trellis(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_trellis"))
         .args(args)
@@ -83,7 +86,7 @@ fn c3d_gaps_follow_the_labels_and_bvh_reproduces_the_bodies() {
     let rig = Rig::load(&p("seq/observations/rig.toml")).unwrap();
     let dets = std::fs::read_to_string(p("seq/observations/detections.csv")).unwrap();
     let labels = std::fs::read_to_string(res.join("labels.csv")).unwrap();
-    let mut rays: Vec<Vec<Vec<(usize, nalgebra::Point2<f64>)>>> = vec![vec![Vec::new(); n]; poses.len()];
+    let mut rays: Vec<Vec<Seen>> = vec![vec![Vec::new(); n]; poses.len()];
     let mut index = std::collections::HashMap::new();
     for line in dets.lines().skip(1) {
         let c: Vec<&str> = line.split(',').collect();

@@ -98,7 +98,8 @@ pub fn parse(path: &Path, text: &str) -> Result<Rig> {
             ));
         }
         let d = &c.distortions;
-        if !(4..=5).contains(&d.len()) && !(d.len() > 5 && d[5..].iter().all(|&v| v == 0.0)) {
+        let extra_zero = d.len() > 5 && d[5..].iter().all(|&v| v == 0.0);
+        if !((4..=5).contains(&d.len()) || extra_zero) {
             return Err(Error::invalid(
                 path,
                 field("distortions"),
