@@ -26,7 +26,7 @@ pub struct SimulateArgs {
     /// Seed of all random choices [default: the scene's `seed`, else 1].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Number of cameras of a generated rig [default: the scene's]. For the paper's pair:
+    /// Number of cameras of a generated rig, 1 to 64 [default: the scene's]. For the paper's pair:
     /// 1 keeps its first camera, 3 or more make a ring of that many at the same distance; for
     /// a random rig (`kind = "random"`), the number drawn.
     #[arg(long)]
