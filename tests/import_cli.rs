@@ -170,6 +170,7 @@ fn imported_detections_are_the_simulated_ones_and_track_alike() {
     same_projections(&rig, &Rig::load(&p("imp-calib/observations/rig.toml")).unwrap(), 1e-6);
     ok(&trellis(&["track", &s("imp-calib"), "--out", &s("res-calib")]));
     let (want, got) = (accuracy(&p("res-seq"), &p("seq")), accuracy(&p("res-calib"), &p("seq")));
+    eprintln!("detection accuracy: original rig {want:.4}, as a Pose2Sim calibration {got:.4}");
     assert!(want > 0.9, "{want}");
     assert!(
         (want - got).abs() < 0.005,

@@ -190,6 +190,7 @@ fn c3d_gaps_follow_the_labels_and_bvh_reproduces_the_bodies() {
             worst = worst.max((world.position[j] - x).norm());
         }
     }
+    eprintln!("{measured} measured marker-frames, {gaps} gaps; BVH FK worst {worst:.2e} m off MuJoCo");
     assert!(worst < 1e-6, "BVH forward kinematics is {worst} m off MuJoCo's");
 
     // PyPI bvh: frames, frame time and joints.
