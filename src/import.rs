@@ -85,12 +85,14 @@ pub fn read_detections(path: &Path, text: &str, rig: &Rig) -> Result<(Observatio
         Some((_, h)) if h.trim().trim_start_matches('\u{feff}') == "frame,camera,x,y" => {}
         _ => bail!("{}:1: expected the header `frame,camera,x,y`", path.display()),
     }
-    let names: HashMap<&str, usize> = rig
-        .cameras
-        .iter()
-        .enumerate()
-        .map(|(i, c)| (c.name.as_str(), i))
-        .collect();
+    // A name two cameras share cannot say which one: it maps to neither.
+    let mut names: HashMap<&str, Option<usize>> = HashMap::new();
+    for (i, c) in rig.cameras.iter().enumerate() {
+        names
+            .entry(c.name.as_str())
+            .and_modify(|e| *e = None)
+            .or_insert(Some(i));
+    }
     let n_cams = rig.cameras.len();
     let mut rows: Vec<(usize, usize, Point2<f64>)> = Vec::new();
     let mut off_image = 0usize;
@@ -117,8 +119,14 @@ pub fn read_detections(path: &Path, text: &str, rig: &Rig) -> Result<(Observatio
                     n_cams - 1
                 )
             }
-            _ => *names.get(cells[1]).with_context(|| {
-                format!(
+            _ => match names.get(cells[1]) {
+                Some(Some(c)) => *c,
+                Some(None) => bail!(
+                    "{}: camera `{}` names more than one camera of the rig; give its index",
+                    at(),
+                    cells[1]
+                ),
+                None => bail!(
                     "{}: camera `{}` is neither an index nor a camera of the rig ({})",
                     at(),
                     cells[1],
@@ -127,8 +135,8 @@ pub fn read_detections(path: &Path, text: &str, rig: &Rig) -> Result<(Observatio
                         .map(|c| c.name.as_str())
                         .collect::<Vec<_>>()
                         .join(", ")
-                )
-            })?,
+                ),
+            },
         };
         let num = |s: &str, what: &str| -> Result<f64> {
             let v: f64 = s
