@@ -681,6 +681,11 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
         duration: args.duration,
         ..Overrides::default()
     })?;
+    if let Some(d) = args.duration {
+        if let Some(f) = args.fps.iter().find(|&&f| (d * f).round() < 1.0) {
+            anyhow::bail!("--duration {d}: shorter than one frame at {} fps", rate(*f));
+        }
+    }
     let jobs = match &args.suite {
         Some(path) => Suite::load(path)?.jobs(),
         None => {

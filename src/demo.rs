@@ -64,6 +64,10 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
     }
     let sweep_seeds = parse_seeds(&args.sweep_seeds)
         .with_context(|| format!("--sweep-seeds `{}`: expected `a..b` or `a,b,c`", args.sweep_seeds))?;
+    // The demo's scene and sweep run at 25 fps.
+    if let Some(d) = args.duration.filter(|d| d * 25.0 < 0.5) {
+        anyhow::bail!("--duration {d}: shorter than one frame at 25 fps");
+    }
     if args.sweep_duration * 25.0 < 0.5 {
         anyhow::bail!(
             "--sweep-duration {}: shorter than one frame at 25 fps",

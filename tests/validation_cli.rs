@@ -107,6 +107,8 @@ fn bad_settings_exit_2_name_the_flag_and_leave_nothing() {
         (sim(&["--cameras", "0"]), "--cameras"),
         (vec!["simulate", "--scene", scene, "--out", "other"], "--out"),
         (bench(&["--duration", "0"]), "--duration"),
+        (bench(&["--duration", "0.001"]), "--duration"),
+        (demo(&["--duration", "0.001"]), "--duration"),
         (bench(&["--cameras", "0"]), "--cameras"),
         (bench(&["--fps", "0"]), "--fps"),
         (bench(&["--shard", "3/2"]), "--shard"),
