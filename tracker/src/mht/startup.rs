@@ -247,15 +247,15 @@ mod tests {
 
     /// From nothing, start-up finds the standing subject: its best start labels every
     /// detection with its own marker (both cameras see all of them) and lands on the pose,
-    /// and it offers the headings and the twin (13 candidates, all fresh, with the given parent
-    /// and base).
+    /// and it offers the three standing poses at every heading and the twin (37 candidates,
+    /// all fresh, with the given parent and base).
     #[test]
     fn start_up_finds_a_standing_subject_from_nothing() {
         let (q, frame) = standing();
         let t = tracked(&frame, 0);
         let ctx = &t.ctx;
         let fresh = ctx.initialise(&frame, -7.0, Some(3), None);
-        assert_eq!(fresh.len(), HEADINGS + 1);
+        assert_eq!(fresh.len(), HEADINGS * (1 + OTHER_STANDING_ABDUCTIONS_DEG.len()) + 1);
         assert!(fresh
             .iter()
             .all(|c| c.parent == Some(3) && c.velocity.is_none() && c.predicted.is_none()));
@@ -272,6 +272,31 @@ mod tests {
         assert_eq!(best.log_prob, -7.0 + ll);
         // Nothing to see, nothing to start from.
         assert!(ctx.initialise(&[vec![], vec![]], 0.0, None, None).is_empty());
+    }
+
+    /// A subject standing with its arms down or in the T-pose (shoulders 0.6 and 0.8 rad from
+    /// the A-pose's) is found from nothing too: every detection gets its own marker.
+    #[test]
+    fn start_up_finds_arms_down_and_the_t_pose() {
+        let s = Subject::humanoid("paper15").unwrap();
+        for abd in [5f64, 88.0] {
+            let mut q = s.a_pose(0.2, -0.1, 2.0);
+            for name in ["l_shoulder_abd", "r_shoulder_abd"] {
+                q[s.joint(name).unwrap().qpos] = abd.to_radians();
+            }
+            let mut data = s.data();
+            let x = crate::solver::markers_at(&s, &mut data, &q);
+            let frame: Vec<Vec<Point2<f64>>> = crate::mht::testutil::rig()
+                .cameras
+                .iter()
+                .map(|c| x.iter().filter_map(|p| c.project(p)).collect())
+                .collect();
+            let t = tracked(&frame, 0);
+            let fresh = t.ctx.initialise(&frame, 0.0, None, None);
+            let best = best_candidate(fresh.iter()).unwrap();
+            let right: Vec<CameraAssociation> = vec![(0..s.n_markers()).map(Some).collect(); 2];
+            assert_eq!(best.assoc, right, "shoulders at {abd}°");
+        }
     }
 
     /// A refresh of a candidate whose arm is bent far out finds the arm's detections again
