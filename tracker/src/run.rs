@@ -90,7 +90,8 @@ pub fn track_sequence_with(
 /// after each frame. The labeller commits each frame as it arrives and never revises one, so
 /// `online` equals `best`. Its summary has `states` = `hypotheses` = 0 (it keeps no
 /// hypotheses) and the stage times `reconstruction`, `labelling`, `solving`, `boot`
-/// (start-up and re-labelling after loss) and `reacquisition` (of lost limbs).
+/// (start-up and re-labelling after loss) and `reacquisition` (of lost limbs). The subject
+/// given back, and `summary.subject`, are the performer as the labeller calibrated them.
 pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress: &dyn Fn()) -> TrackRun {
     let ObservedSequence {
         meta,
@@ -127,7 +128,7 @@ pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress:
         .map(|(k, v)| (k.to_string(), 1e3 * v / n))
         .collect(),
         warnings: warnings.len(),
-        subject: None,
+        subject: labeller.subject_report(),
     };
     TrackRun {
         online: best.clone(),

@@ -17,13 +17,16 @@
 //!    every detection of a marker that only one camera sees).
 //!
 //! Start-up, and re-labelling after loss, fit the skeleton to the point cloud alone
-//! (`boot.rs`). The subject counts as lost when, for `loss_after_s`, fewer than `min_points`
+//! (`boot.rs`). The performer's shape is calibrated on the labeller's own frames
+//! (`calibrate.rs`): the scale at the first start-up, the whole shape while tracking. The subject counts as lost when, for `loss_after_s`, fewer than `min_points`
 //! points or less than `loss_fraction` of the cloud are labelled.
 //!
 //! It reads only observations, never truth. Everything is sequential except the start-up's
 //! seeds, which run in parallel and are collected in seed order, so results do not depend on
 //! the thread count.
+use crate::config::ShapeConfig;
 use crate::limbs::{limbs, Limb};
+use crate::mht::shape::ShapeFit;
 use crate::predict::{ConstantVelocity, MotionConfig, Predictor, ProcessNoise};
 use crate::reconstruct::{reconstruct_with, Expected, Point3d, ReconstructConfig};
 use crate::solver::{Observation, PoseSolver, SolverConfig, SolverPool};
@@ -35,6 +38,7 @@ use trellis_model::subject::Subject;
 use trellis_model::FrameResult;
 
 mod boot;
+mod calibrate;
 pub mod label;
 #[cfg(test)]
 mod tests;
@@ -78,6 +82,9 @@ pub struct Labeller3dConfig {
     pub loss_fraction: f64,
     /// The subject is lost after this long (s) of poor frames, and found again from the cloud.
     pub loss_after_s: f64,
+    /// The performer's calibration (as the MHT's; its `fit.sigma_px` is replaced by the one
+    /// above). Off, the nominal subject is taken as exact.
+    pub shape: ShapeConfig,
 }
 
 impl Default for Labeller3dConfig {
@@ -93,6 +100,7 @@ impl Default for Labeller3dConfig {
             min_points: 4,
             loss_fraction: 0.5,
             loss_after_s: 0.2,
+            shape: ShapeConfig::default(),
         }
     }
 }
@@ -155,6 +163,10 @@ pub struct Labeller3d {
     points: Vec<Point3d>,
     warnings: Vec<String>,
     times: StageTimes3d,
+    /// The performer's shape fitted so far, and the nominal subject it is relative to.
+    shape: ShapeFit,
+    /// What the body model leaves of the markers' places (m), for the report.
+    spread_m: f64,
 }
 
 impl Labeller3d {
@@ -170,6 +182,9 @@ impl Labeller3d {
             ..SolverConfig::default()
         };
         let twin = boot::twins(&subject);
+        let mut shape_cfg = cfg.shape;
+        shape_cfg.fit.sigma_px = cfg.sigma_px;
+        let shape = ShapeFit::new(shape_cfg, subject.clone(), 1.0 / dt);
         let noise = ProcessNoise::new(&cfg.motion, dt, subject.nv);
         let predictor = ConstantVelocity {
             damping: cfg.velocity_damping,
@@ -193,6 +208,8 @@ impl Labeller3d {
             points: Vec::new(),
             warnings: Vec::new(),
             times: StageTimes3d::default(),
+            shape,
+            spread_m: shape_cfg.uncalibrated_sd_m,
         }
     }
 
@@ -489,9 +506,14 @@ impl Labeller3d {
         }
         if fit.is_none() && self.state.is_none() {
             let t = Instant::now();
-            let found = self.boot(&dets, &points);
+            let found = if self.shape.wants_startup() {
+                self.startup_shape(&dets, &points)
+            } else {
+                self.boot(&dets, &points)
+                    .filter(|f| self.explains(&f.labelling, points.len()))
+            };
             self.times.boot += t.elapsed().as_secs_f64();
-            if let Some(f) = found.filter(|f| self.explains(&f.labelling, points.len())) {
+            if let Some(f) = found {
                 self.state = Some(State {
                     qpos: f.qpos.clone(),
                     velocity: None,
@@ -502,6 +524,7 @@ impl Labeller3d {
         }
         if let Some(f) = &fit {
             self.recent = Some(f.qpos.clone());
+            self.offer_to_shape(k, &dets, &points, f);
         }
         let out = self.result(fit.as_ref(), &points, &used, &counts);
         self.points = points;

@@ -48,7 +48,7 @@ mod monitor;
 mod reacquire;
 mod scoring;
 mod select;
-mod shape;
+pub(crate) mod shape;
 mod smooth;
 mod startup;
 #[cfg(test)]
@@ -233,34 +233,7 @@ impl Tracker {
         if !self.ctx.cfg.shape.enabled {
             return None;
         }
-        let nominal = self.shape.nominal();
-        let shape = self.shape.shape();
-        let body = |b: usize| {
-            nominal
-                .model
-                .id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, b)
-                .map_or_else(|| format!("body{b}"), str::to_string)
-        };
-        Some(trellis_model::result::SubjectReport {
-            scale: shape.scale,
-            stature_m: crate::calibrate::standing_height(&self.ctx.subject),
-            model_stature_m: crate::calibrate::standing_height(nominal),
-            segments: shape
-                .segments
-                .iter()
-                .enumerate()
-                .filter(|(_, g)| **g != 0.0)
-                .map(|(b, g)| (body(b), *g))
-                .collect(),
-            marker_offsets_mm: nominal
-                .marker_names
-                .iter()
-                .zip(&shape.offsets)
-                .map(|(n, o)| (n.clone(), 1e3 * o.norm()))
-                .collect(),
-            fits: self.shape.fits(),
-            model_spread_mm: 1e3 * self.ctx.body_sd_m,
-        })
+        Some(self.shape.report(&self.ctx.subject, self.ctx.body_sd_m))
     }
 
     /// Rebuilds the context around a new body (same joints and markers).

@@ -20,7 +20,7 @@ use crate::solver::Observation;
 use trellis_model::{Rig, Subject};
 
 /// The shape estimate and the labelled frames it is fitted to.
-pub(super) struct ShapeFit {
+pub(crate) struct ShapeFit {
     cfg: ShapeConfig,
     nominal: Subject,
     shape: BodyShape,
@@ -36,7 +36,7 @@ pub(super) struct ShapeFit {
 }
 
 impl ShapeFit {
-    pub(super) fn new(cfg: ShapeConfig, nominal: Subject, fps: f64) -> ShapeFit {
+    pub(crate) fn new(cfg: ShapeConfig, nominal: Subject, fps: f64) -> ShapeFit {
         ShapeFit {
             every: ((cfg.sample_interval_s * fps).round() as usize).max(1),
             shape: BodyShape::nominal(&nominal),
@@ -50,28 +50,61 @@ impl ShapeFit {
     }
 
     /// The current estimate.
-    pub(super) fn shape(&self) -> &BodyShape {
+    pub(crate) fn shape(&self) -> &BodyShape {
         &self.shape
     }
 
     /// The nominal model the shape is relative to.
-    pub(super) fn nominal(&self) -> &Subject {
+    pub(crate) fn nominal(&self) -> &Subject {
         &self.nominal
     }
 
     /// Fits of the whole shape made so far.
-    pub(super) fn fits(&self) -> usize {
+    pub(crate) fn fits(&self) -> usize {
         self.fits
     }
 
+    /// The fitted shape for `summary.json`: `current` is the body tracked now (its stature is
+    /// reported), `spread_m` what it still leaves of the markers' places.
+    pub(crate) fn report(&self, current: &Subject, spread_m: f64) -> trellis_model::result::SubjectReport {
+        let nominal = &self.nominal;
+        let shape = &self.shape;
+        let body = |b: usize| {
+            nominal
+                .model
+                .id_to_name(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, b)
+                .map_or_else(|| format!("body{b}"), str::to_string)
+        };
+        trellis_model::result::SubjectReport {
+            scale: shape.scale,
+            stature_m: crate::calibrate::standing_height(current),
+            model_stature_m: crate::calibrate::standing_height(nominal),
+            segments: shape
+                .segments
+                .iter()
+                .enumerate()
+                .filter(|(_, g)| **g != 0.0)
+                .map(|(b, g)| (body(b), *g))
+                .collect(),
+            marker_offsets_mm: nominal
+                .marker_names
+                .iter()
+                .zip(&shape.offsets)
+                .map(|(n, o)| (n.clone(), 1e3 * o.norm()))
+                .collect(),
+            fits: self.fits(),
+            model_spread_mm: 1e3 * spread_m,
+        }
+    }
+
     /// Whether the start-up scale should still be fitted.
-    pub(super) fn wants_startup(&self) -> bool {
+    pub(crate) fn wants_startup(&self) -> bool {
         self.cfg.enabled && self.cfg.startup_scale && !self.started
     }
 
     /// The scale fitted to one labelled frame (pose `qpos`, detections `obs`), lengths and
     /// markers held at the current estimate; `None` when the frame has too few detections.
-    pub(super) fn startup_scale(&self, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> Option<BodyShape> {
+    pub(crate) fn startup_scale(&self, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> Option<BodyShape> {
         if obs.len() < self.cfg.min_detections {
             return None;
         }
@@ -85,7 +118,7 @@ impl ShapeFit {
 
     /// How far (m) the body model `subject` is off at one labelled frame (pose `qpos`,
     /// detections `obs`) beyond the detection noise, within the configured bounds.
-    pub(super) fn spread_at(&self, subject: &Subject, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> f64 {
+    pub(crate) fn spread_at(&self, subject: &Subject, rig: &Rig, qpos: &[f64], obs: Vec<Observation>) -> f64 {
         let one = [Sample {
             qpos: qpos.to_vec(),
             obs,
@@ -95,12 +128,12 @@ impl ShapeFit {
     }
 
     /// Takes `shape` as the estimate (after the start-up search).
-    pub(super) fn set(&mut self, shape: BodyShape) {
+    pub(crate) fn set(&mut self, shape: BodyShape) {
         self.shape = shape;
     }
 
     /// The start-up search is over.
-    pub(super) fn started(&mut self) {
+    pub(crate) fn started(&mut self) {
         self.started = true;
     }
 
@@ -108,7 +141,7 @@ impl ShapeFit {
     /// it had, and `current`, the body tracked now); when a fit was due, returns the subject
     /// rebuilt (`None` when the body already fits: no shape beat it) and the spread (m) the
     /// body still leaves.
-    pub(super) fn offer(
+    pub(crate) fn offer(
         &mut self,
         rig: &Rig,
         current: &Subject,
