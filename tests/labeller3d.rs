@@ -135,3 +135,69 @@ fn sht_is_the_single_hypothesis_tracker_and_unknown_trackers_are_refused() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("4d"));
 }
+
+/// A performer 8% taller than the model (1.874 m for the 1.735 m nominal), four cameras: the
+/// 3D labeller calibrates the subject itself — the scale at start-up, the whole shape while
+/// tracking — and labels at least 95% of the detections right (uncalibrated it labelled 71%
+/// of seeds 1–3; calibrated 98.1–98.6%), with the fitted stature (summary.json's `subject`
+/// and RES/subject.xml) within 2% of the drawn performer's (0.1–0.4% measured).
+#[test]
+fn the_3d_labeller_calibrates_a_taller_performer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let paper = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml")).unwrap();
+    let scene = paper.replace("[subject]\n", "[subject]\nstature_m = 1.874\n");
+    assert_ne!(scene, paper, "scenes/paper.toml has no [subject] table to vary");
+    let scene_path = tmp.path().join("tall.toml");
+    std::fs::write(&scene_path, scene).unwrap();
+    let (seq, res) = (tmp.path().join("seq"), tmp.path().join("res"));
+    let (seq_s, res_s) = (seq.to_str().unwrap(), res.to_str().unwrap());
+    ok(&trellis(&[
+        "simulate",
+        "--scene",
+        scene_path.to_str().unwrap(),
+        "--out",
+        seq_s,
+        "--cameras",
+        "4",
+        "--duration",
+        "4",
+        "--seed",
+        "3",
+    ]));
+    ok(&trellis(&["track", seq_s, "--out", res_s, "--tracker", "3d"]));
+    let obs = trellis_model::ObservedSequence::load(&seq).unwrap();
+    let drawn = obs.load_truth(&seq).unwrap().variation.unwrap().subject.unwrap();
+    let model = trellis_model::Summary::load(&res.join("summary.json"))
+        .unwrap()
+        .subject
+        .unwrap();
+    assert!(
+        (drawn.stature_m / model.model_stature_m - 1.08).abs() < 0.005,
+        "the performer ({:.3} m) is not 8% taller than the model ({:.3} m)",
+        drawn.stature_m,
+        model.model_stature_m
+    );
+    let err = (model.stature_m - drawn.stature_m).abs() / drawn.stature_m;
+    assert!(
+        err < 0.02,
+        "fitted stature {:.3} m vs the performer's {:.3} m",
+        model.stature_m,
+        drawn.stature_m
+    );
+    // The subject written is the calibrated body, not the nominal one.
+    let written = trellis_model::Subject::load(&res.join("subject.xml"), &obs.meta.markers).unwrap();
+    let height = |s: &trellis_model::Subject| {
+        let mut d = s.data();
+        s.set_pose(&mut d, &s.zero_pose(0.0, 0.0, 0.0));
+        let z: Vec<f64> = s.markers(&d).iter().map(|p| p.z).collect();
+        z.iter().copied().fold(f64::NEG_INFINITY, f64::max) - z.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    let ratio = height(&written) / height(&obs.subject);
+    assert!(
+        (ratio - model.scale).abs() < 0.05 && ratio > 1.04,
+        "written subject's marker span {ratio:.3}× the nominal's (scale {:.3})",
+        model.scale
+    );
+    let acc = accuracy(&res, &seq);
+    assert!(acc >= 0.95, "detection accuracy {acc}");
+}

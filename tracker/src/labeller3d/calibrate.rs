@@ -56,7 +56,10 @@ impl Labeller3d {
         let mut tried: Vec<(f64, BodyShape, Fit)> = Vec::new();
         let try_shape = |this: &mut Labeller3d, shape: BodyShape, tried: &mut Vec<(f64, BodyShape, Fit)>| {
             this.set_subject(shape.apply(&nominal));
-            if let Some(f) = this.boot(frame, points).filter(|f| this.explains(&f.labelling, points.len())) {
+            if let Some(f) = this
+                .boot(frame, points)
+                .filter(|f| this.explains(&f.labelling, points.len()))
+            {
                 tried.push((Self::log_likelihood(&f.labelling), shape, f));
             }
         };
@@ -77,7 +80,10 @@ impl Labeller3d {
             let Some(next) = self.shape.startup_scale(&self.rig, &q, obs) else {
                 break;
             };
-            if tried.iter().any(|t| (next.scale / t.1.scale - 1.0).abs() < SCALE_SETTLED) {
+            if tried
+                .iter()
+                .any(|t| (next.scale / t.1.scale - 1.0).abs() < SCALE_SETTLED)
+            {
                 break;
             }
             try_shape(self, next, &mut tried);
