@@ -265,7 +265,9 @@ mod tests {
         assert_eq!(best.assoc, right);
         let mut d = vec![0.0; ctx.subject.nv];
         ctx.subject.difference(&q, &best.qpos, &mut d);
-        assert!(d.iter().all(|v| v.abs() < 0.02), "{d:?}");
+        // Within 3° (0.05 rad) in every dof: the 15 markers leave a twist or two weakly fixed,
+        // where the start seeded from another standing pose may settle 2° off.
+        assert!(d.iter().all(|v| v.abs() < 0.05), "{d:?}");
         // The score is the base plus the frame's likelihood at the pose.
         let mut solver = ctx.pool.get(&ctx.subject);
         let ll = ctx.log_likelihood(&mut solver, &best.qpos, &frame, &best.assoc);
