@@ -26,6 +26,25 @@ pub struct CameraPrediction {
     pub cov: Vec<Matrix2<f64>>,
 }
 
+impl CameraPrediction {
+    /// Makes every marker whose projection, P_D or covariance is not finite (a pose solved to
+    /// NaN, a degenerate Jacobian) unpredictable — not projected, P_D = 0, S = I — so no NaN
+    /// reaches a cost matrix; returns how many markers it changed.
+    pub fn make_finite(&mut self) -> usize {
+        let mut changed = 0;
+        for m in 0..self.pd.len() {
+            let uv_ok = self.uv[m].is_none_or(|u| u.x.is_finite() && u.y.is_finite());
+            if !(uv_ok && self.pd[m].is_finite() && self.cov[m].iter().all(|v| v.is_finite())) {
+                self.uv[m] = None;
+                self.pd[m] = 0.0;
+                self.cov[m] = Matrix2::identity();
+                changed += 1;
+            }
+        }
+        changed
+    }
+}
+
 /// Largest detection probability used (a marker is never certain to be seen).
 pub const MAX_DETECT_PROB: f64 = 1.0 - 1e-12;
 /// Smallest false-alarm rate used (false alarms per camera-frame), so a detection can always
@@ -84,7 +103,14 @@ pub fn camera_costs(
     let ln_fa_density = (cfg.false_alarms.max(MIN_FALSE_ALARMS) / area).ln();
     let mut data = vec![f64::INFINITY; n * cols];
     for r in 0..n {
-        let pd = pred.pd[r].clamp(0.0, MAX_DETECT_PROB);
+        // A non-finite prediction is a marker not expected (as `CameraPrediction::make_finite`
+        // makes it).
+        let finite_uv = pred.uv[r].is_none_or(|u| u.x.is_finite() && u.y.is_finite());
+        let pd = if finite_uv && pred.pd[r].is_finite() && pred.cov[r].iter().all(|v| v.is_finite()) {
+            pred.pd[r].clamp(0.0, MAX_DETECT_PROB)
+        } else {
+            0.0
+        };
         data[r * cols + q + r] = -(1.0 - pd).ln();
         let Some(u) = pred.uv[r] else { continue };
         if pd <= 0.0 {
@@ -92,8 +118,10 @@ pub fn camera_costs(
         }
         for (j, z) in detections.iter().enumerate() {
             if let Some((lg, d2)) = log_gaussian(&(z - u), &pred.cov[r]) {
-                if d2 <= cfg.gate {
-                    data[r * cols + j] = -(pd.ln() + lg) + ln_fa_density;
+                let cost = -(pd.ln() + lg) + ln_fa_density;
+                // NaN fails both tests: a pair the model cannot score is forbidden.
+                if d2 <= cfg.gate && cost < f64::INFINITY && cost > f64::NEG_INFINITY {
+                    data[r * cols + j] = cost;
                 }
             }
         }
@@ -239,6 +267,56 @@ mod tests {
                 for b in a + 1..got.len() {
                     assert_ne!(got[a].cameras, got[b].cameras);
                 }
+            }
+        }
+    }
+
+    /// Markers whose prediction is NaN or infinite are treated as not expected, with or
+    /// without `make_finite` first; a singular or indefinite covariance forbids the marker's
+    /// pairings. The matrix holds only finite costs and +∞, and the ranking equals brute
+    /// force over the healthy markers alone (the broken ones missed).
+    #[test]
+    fn non_finite_predictions_never_reach_the_cost_matrix() {
+        let cfg = AssociationConfig::default();
+        let area = 100.0 * 100.0;
+        let good = |x: f64| (Some(Point2::new(x, 10.0)), 0.9, Matrix2::identity() * 4.0);
+        let markers = [
+            good(5.0),
+            (Some(Point2::new(f64::NAN, 10.0)), 0.9, Matrix2::identity() * 4.0),
+            good(12.0),
+            (Some(Point2::new(8.0, 10.0)), f64::NAN, Matrix2::identity() * 4.0),
+            (Some(Point2::new(8.0, 10.0)), 0.9, Matrix2::identity() * f64::INFINITY),
+            (Some(Point2::new(8.0, 10.0)), 0.9, Matrix2::zeros()),
+            (Some(Point2::new(8.0, 10.0)), 0.9, Matrix2::new(1.0, 2.0, 2.0, 1.0)),
+            (Some(Point2::new(8.0, f64::INFINITY)), 0.9, Matrix2::identity()),
+        ];
+        let pred = CameraPrediction {
+            uv: markers.iter().map(|m| m.0).collect(),
+            pd: markers.iter().map(|m| m.1).collect(),
+            cov: markers.iter().map(|m| m.2).collect(),
+        };
+        let dets = vec![Point2::new(5.5, 10.0), Point2::new(8.0, 10.0), Point2::new(11.0, 10.5)];
+        let costs = camera_costs(&pred, &dets, area, &cfg);
+        assert!(costs.data().iter().all(|c| c.is_finite() || *c == f64::INFINITY));
+        let mut clean = pred.clone();
+        // The covariance [[1, 2], [2, 1]] is finite but indefinite: left to the cost matrix.
+        assert_eq!(clean.make_finite(), 4);
+        let healthy = CameraPrediction {
+            uv: vec![markers[0].0, markers[2].0],
+            pd: vec![0.9, 0.9],
+            cov: vec![markers[0].2, markers[2].2],
+        };
+        let expect = brute(&healthy, &dets, area, &cfg);
+        // The singular and the indefinite covariance forbid every pairing of their markers,
+        // which are then always missed at −ln(1 − P_D) each.
+        let missed = -2.0 * (1.0f64 - 0.9).ln();
+        for p in [&pred, &clean] {
+            let got = best_associations(std::slice::from_ref(p), std::slice::from_ref(&dets), &[area], &cfg, 6);
+            assert_eq!(got.len(), expect.len().min(6));
+            for (g, e) in got.iter().zip(&expect) {
+                assert!((g.cost - e.0 - missed).abs() < 1e-9, "{} vs {}", g.cost, e.0 + missed);
+                assert_eq!((g.cameras[0][0], g.cameras[0][2]), (e.1[0], e.1[1]));
+                assert!((g.cameras[0].iter().enumerate()).all(|(m, d)| m == 0 || m == 2 || d.is_none()));
             }
         }
     }

@@ -59,7 +59,7 @@ pub fn track_sequence_with(
     online.extend(best.iter().skip(online.len()).cloned());
     let stage = tracker.stage_times();
     let n = meta.frames.max(1) as f64;
-    warnings.extend(tracker.warnings().iter().cloned());
+    warnings.extend(tracker.warnings());
     let summary = Summary {
         frames: meta.frames,
         ms_per_frame: 1e3 * elapsed / n,

@@ -103,6 +103,9 @@ impl Context {
                         }
                     }
                 }
+                if p.make_finite() > 0 {
+                    self.unpredictable.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
                 p
             })
             .collect()

@@ -100,6 +100,9 @@ struct Context {
     /// Std (m) of a marker's position that the body model itself leaves: the subject's
     /// shape before it is fitted, and what remains after (skin, marker wobble).
     body_sd_m: f64,
+    /// Camera predictions with a non-finite marker made unpredictable (see
+    /// `CameraPrediction::make_finite`), counted for the run's warnings.
+    unpredictable: std::sync::atomic::AtomicUsize,
 }
 
 /// A candidate for the next frame's list of hypotheses.
@@ -168,6 +171,7 @@ impl Tracker {
             } else {
                 0.0
             },
+            unpredictable: Default::default(),
             subject,
             rig,
             cfg,
@@ -208,9 +212,17 @@ impl Tracker {
         &self.ctx.cfg
     }
 
-    /// Warnings about the input so far (skipped detections, missing cameras).
-    pub fn warnings(&self) -> &[String] {
-        self.input.warnings()
+    /// Warnings about the input so far (skipped detections, missing cameras), and one for
+    /// camera predictions that had a non-finite marker (made unpredictable instead).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = self.input.warnings().to_vec();
+        let n = self.ctx.unpredictable.load(std::sync::atomic::Ordering::Relaxed);
+        if n > 0 {
+            w.push(format!(
+                "{n} camera predictions had a non-finite marker (a pose solved to NaN?); those markers were treated as unpredictable"
+            ));
+        }
+        w
     }
 
     /// Frames processed so far.
