@@ -7,7 +7,7 @@ use std::time::Instant;
 use trellis_model::result::{write_results, Summary};
 use trellis_model::ObservedSequence;
 use trellis_model::Sequence;
-use trellis_model::Staging;
+use trellis_model::{StagedDir, Staging};
 use trellis_sim::render::write_camera_image;
 use trellis_sim::simulate::simulate_with_images;
 use trellis_sim::{simulate as run_simulation, Overrides, Scene};
@@ -300,12 +300,21 @@ fn track_to(args: &TrackArgs) -> Result<Summary> {
         seq = seq.with_subject(subject).context("--subject")?;
     }
     let fps = seq.meta.fps;
+    let staging = StagedDir::new(out, "summary.json", "a tracking result folder")?;
     let run = match args.tracker {
         TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
         _ => run_tracker(seq, args.config(), true),
     };
-    write_results(out, &run.best, Some(&run.online), &run.subject, fps, &run.summary)
-        .with_context(|| format!("writing {}", out.display()))?;
+    write_results(
+        staging.path(),
+        &run.best,
+        Some(&run.online),
+        &run.subject,
+        fps,
+        &run.summary,
+    )
+    .and_then(|()| staging.commit())
+    .with_context(|| format!("writing {}", out.display()))?;
     Ok(run.summary)
 }
 
@@ -430,7 +439,9 @@ pub struct BenchArgs {
     #[arg(long)]
     pub shard: Option<String>,
     /// Output folder: runs.csv, summary.md, summary.json and the figures; built beside it and
-    /// renamed into place (an earlier bench output there is replaced).
+    /// renamed into place (an earlier bench output there is replaced). Finished runs are
+    /// recorded in OUT.resume.csv until then, so the same command after an interrupt
+    /// skips them.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
     #[command(flatten)]
@@ -539,7 +550,8 @@ fn parse_shard(s: &str) -> Result<(usize, usize)> {
 pub fn bench(args: &BenchArgs) -> Result<bool> {
     use trellis_bench::suite::Suite;
     use trellis_bench::sweep::{
-        merge_runs, parse_seeds, run_jobs, shard, summary_markdown, write_outputs, OutputDir, SweepSpec, TrackerKind,
+        merge_runs, parse_seeds, run_jobs_journaled, shard, summary_markdown, write_outputs, Journal, OutputDir,
+        SweepSpec, TrackerKind,
     };
     if let Some(BenchCommand::Merge { dirs, out, check }) = &args.merge {
         check.validate()?;
@@ -590,12 +602,22 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     let staging = OutputDir::new(&args.out)?;
     let work = staging.path().join(".work");
     let keep = args.keep.then(|| staging.path().join("runs"));
-    let runs = run_jobs(&jobs, &work, keep.as_deref(), &|| pb.inc(1));
+    // Runs finished by an interrupted attempt with the same --out are not done again.
+    let journal = Journal::open(&args.out)?;
+    if journal.resumed() > 0 {
+        eprintln!(
+            "resuming: {} runs done before, from {}",
+            journal.resumed(),
+            journal.path().display()
+        );
+    }
+    let runs = run_jobs_journaled(&jobs, &work, keep.as_deref(), Some(&journal), &|| pb.inc(1));
     let _ = std::fs::remove_dir_all(&work);
     let runs = runs?;
     pb.finish_and_clear();
     let cells = write_outputs(staging.path(), &runs)?;
     staging.commit()?;
+    journal.finish();
     print!("{}", summary_markdown(&cells));
     warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());

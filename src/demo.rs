@@ -11,7 +11,7 @@ use trellis_bench::figures::{self, choose_frame, FrameScene, Recording};
 use trellis_bench::sweep::{parse_seeds, run_sweep, summary_markdown, write_tables, SweepSpec, TrackerKind};
 use trellis_model::error::write_atomic;
 use trellis_model::result::write_results;
-use trellis_model::ObservedSequence;
+use trellis_model::{ObservedSequence, StagedDir};
 use trellis_sim::Overrides;
 use trellis_tracker::run::{track_sequence_with, TrackRun};
 use trellis_tracker::{Tracker, TrackerConfig};
@@ -51,10 +51,15 @@ fn step(i: usize, what: &str) {
 
 pub fn demo(args: &DemoArgs) -> Result<()> {
     let start = Instant::now();
-    let out = &args.out;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let scene = root.join("scenes/paper.toml");
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // Everything is built beside the target and renamed into place at the end, so a failure
+    // or a Ctrl-C leaves no demo folder (and an earlier one intact).
+    let staging = StagedDir::new(&args.out, "paper/observations/meta.toml", "a demo output folder")?;
+    let tmp = staging.path().to_path_buf();
+    let out = tmp.as_path();
+    // Where a file under construction will be once the folder is in place.
+    let shown = |p: &Path| args.out.join(p.strip_prefix(out).unwrap_or(p));
     let sweep_seeds = parse_seeds(&args.sweep_seeds)
         .with_context(|| format!("--sweep-seeds `{}`: expected `a..b` or `a,b,c`", args.sweep_seeds))?;
     let fig_dir = out.join("figures");
@@ -68,7 +73,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         ..Overrides::default()
     };
     let seq = simulate_to(&scene, &overrides, &dir, false)?;
-    print_summary(&seq, &dir, t.elapsed().as_secs_f64());
+    print_summary(&seq, &shown(&dir), t.elapsed().as_secs_f64());
 
     step(2, "tracking with the MHT and with I = J = 1, scoring both");
     let default = TrackerConfig::default();
@@ -185,17 +190,20 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         &cells,
     )?);
 
+    staging
+        .commit()
+        .with_context(|| format!("writing {}", args.out.display()))?;
     warn_if_no_font();
     println!(
         "wrote the sequence to {}, the results to {} and {}, the sweep's tables to {}",
-        dir.display(),
-        mht_dir.display(),
-        sht_dir.display(),
-        sweep_dir.display()
+        shown(&dir).display(),
+        shown(&mht_dir).display(),
+        shown(&sht_dir).display(),
+        shown(&sweep_dir).display()
     );
     println!("figures:");
     for f in &files {
-        println!("  {}", f.display());
+        println!("  {}", shown(f).display());
     }
     println!("in {:.1} s", start.elapsed().as_secs_f64());
     Ok(())

@@ -46,7 +46,38 @@ enum Command {
     Dev(dev::DevArgs),
 }
 
+/// Restores the default action of SIGPIPE (the Rust runtime ignores it, so `println!` to a
+/// closed pipe — `trellis stats X | head -1` — would panic): the process then ends quietly,
+/// as other command-line tools do, when its reader goes away.
+fn default_sigpipe() {
+    // SAFETY: setting a signal's disposition to the default before any other thread runs.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// On SIGINT or SIGTERM: removes every folder under construction (twice, a moment apart,
+/// since the work goes on meanwhile and commits are refused from the first pass on) and
+/// exits with 128 + the signal's number, leaving no output folder and no partial one.
+fn clean_up_on_interrupt() {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
+        return;
+    };
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            trellis_model::sequence::remove_staged();
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            trellis_model::sequence::remove_staged();
+            eprintln!("interrupted; removed the output under construction");
+            std::process::exit(128 + sig);
+        }
+    });
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
+    clean_up_on_interrupt();
     let cli = Cli::parse();
     let result: Result<()> = match &cli.command {
         Command::Simulate(args) => cli::simulate(args),

@@ -15,7 +15,7 @@ use std::sync::Arc;
 use trellis_model::error::{write_atomic, Error, Result};
 use trellis_model::result::write_results;
 use trellis_model::ObservedSequence;
-use trellis_model::Staging;
+use trellis_model::{StagedDir, Staging};
 use trellis_sim::{simulate, Overrides, Scene};
 
 pub use crate::check::check;
@@ -160,37 +160,178 @@ pub fn run_folder_name(job: &Job, cameras: usize, fps: f64) -> String {
 /// run. Runs come back in job order. With `keep`, each run's sequence and result stay in
 /// `keep/{run_folder_name}/{seq,res}` (to look into a failure) instead of being deleted.
 pub fn run_jobs(jobs: &[Job], work: &Path, keep: Option<&Path>, progress: &(dyn Fn() + Sync)) -> Result<Vec<Run>> {
+    run_jobs_journaled(jobs, work, keep, None, progress)
+}
+
+/// [`run_jobs`], skipping the jobs `journal` holds from an interrupted attempt and recording
+/// each run it finishes there (a skipped run's folder is not kept again).
+pub fn run_jobs_journaled(
+    jobs: &[Job],
+    work: &Path,
+    keep: Option<&Path>,
+    journal: Option<&Journal>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<Run>> {
     jobs.par_iter()
         .map(|job| {
-            let seq = work.join(format!("seq-{}", job.index));
-            let res = work.join(format!("res-{}", job.index));
-            let (cameras, fps) = simulate_into(job, &seq)?;
-            track_into(&seq, &res, job.tracker)?;
-            let score = score(&res, &seq)?;
-            match keep {
-                Some(dir) => {
-                    let to = dir.join(run_folder_name(job, cameras, fps));
-                    std::fs::create_dir_all(&to).map_err(|e| Error::io(&to, e))?;
-                    std::fs::rename(&seq, to.join("seq")).map_err(|e| Error::io(&to, e))?;
-                    std::fs::rename(&res, to.join("res")).map_err(|e| Error::io(&to, e))?;
-                }
-                None => {
-                    let _ = std::fs::remove_dir_all(&seq);
-                    let _ = std::fs::remove_dir_all(&res);
-                }
+            if let Some(run) = journal.and_then(|j| j.done(job)) {
+                progress();
+                return Ok(run);
+            }
+            let run = run_job(job, work, keep)?;
+            if let Some(j) = journal {
+                j.record(job, &run)?;
             }
             progress();
-            Ok(Run {
-                index: job.index,
-                cell: job.cell.clone(),
-                cameras,
-                fps,
-                seed: job.overrides.seed.unwrap_or(job.scene.seed),
-                tracker: job.tracker,
-                score,
-            })
+            Ok(run)
         })
         .collect()
+}
+
+/// A sweep's record of finished runs, `OUT.resume.csv` beside the output folder `OUT`: one
+/// row per run (a key of the job — its index, cell, overrides, tracker and whole scene —
+/// then the run as `runs.csv` writes it), appended as each run finishes. It outlives an
+/// interrupted sweep, so the same command again skips the runs done; removed once the
+/// output folder is in place. Rows of jobs that changed since (another scene, other
+/// overrides) simply match no job.
+pub struct Journal {
+    path: PathBuf,
+    done: std::collections::HashMap<u64, Run>,
+    file: std::sync::Mutex<Option<std::fs::File>>,
+}
+
+const JOURNAL_HEADER: &str = "job";
+
+impl Journal {
+    /// The journal of the output folder `out`, with the runs an earlier attempt recorded.
+    pub fn open(out: &Path) -> Result<Journal> {
+        let name = out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "bench".into());
+        let path = out.with_file_name(format!("{name}.resume.csv"));
+        let mut done = std::collections::HashMap::new();
+        if path.is_file() {
+            let text = trellis_model::error::read_to_string(&path)?;
+            let mut lines = text.lines();
+            if lines.next() != Some(format!("{JOURNAL_HEADER},{CSV_HEADER}").as_str()) {
+                return Err(Error::parse(
+                    &path,
+                    1,
+                    "not a Trellis bench journal (unexpected header)",
+                ));
+            }
+            for (i, line) in lines.enumerate() {
+                // A row cut short by the interrupt is dropped (that run is done again).
+                let parsed = line.split_once(',').and_then(|(key, row)| {
+                    let key = u64::from_str_radix(key, 16).ok()?;
+                    let (runs, _) = parse_runs_csv(&path, &format!("{CSV_HEADER}\n{row}\n")).ok()?;
+                    Some((key, runs.into_iter().next()?))
+                });
+                match parsed {
+                    Some((key, run)) => {
+                        done.insert(key, run);
+                    }
+                    None if i + 2 == text.lines().count() => {}
+                    None => return Err(Error::parse(&path, i + 2, "malformed journal row")),
+                }
+            }
+        }
+        Ok(Journal {
+            path,
+            done,
+            file: std::sync::Mutex::new(None),
+        })
+    }
+
+    /// Where the journal is.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs an earlier attempt finished.
+    pub fn resumed(&self) -> usize {
+        self.done.len()
+    }
+
+    /// The run of `job` if an earlier attempt finished it.
+    fn done(&self, job: &Job) -> Option<Run> {
+        self.done.get(&job_key(job)).cloned()
+    }
+
+    /// Appends the finished `run` of `job` (one write of a whole line, flushed).
+    fn record(&self, job: &Job, run: &Run) -> Result<()> {
+        use std::io::Write as _;
+        let mut file = self.file.lock().unwrap_or_else(|e| e.into_inner());
+        if file.is_none() {
+            let fresh = !self.path.is_file();
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.path)
+                .map_err(|e| Error::io(&self.path, e))?;
+            if fresh {
+                writeln!(f, "{JOURNAL_HEADER},{CSV_HEADER}").map_err(|e| Error::io(&self.path, e))?;
+            }
+            *file = Some(f);
+        }
+        let csv = runs_csv(std::slice::from_ref(run));
+        let row = csv.lines().nth(1).unwrap_or_default();
+        let f = file.as_mut().expect("opened above");
+        f.write_all(format!("{:016x},{row}\n", job_key(job)).as_bytes())
+            .and_then(|()| f.flush())
+            .map_err(|e| Error::io(&self.path, e))
+    }
+
+    /// Removes the journal (the sweep's output is in place).
+    pub fn finish(self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// A job's identity across attempts: FNV-1a of its index, cell, overrides, tracker and scene.
+fn job_key(job: &Job) -> u64 {
+    let text = format!(
+        "{}|{}|{:?}|{}|{:?}",
+        job.index,
+        job.cell,
+        job.overrides,
+        job.tracker.name(),
+        job.scene
+    );
+    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Simulates, tracks and scores one job (see [`run_jobs`]).
+fn run_job(job: &Job, work: &Path, keep: Option<&Path>) -> Result<Run> {
+    let seq = work.join(format!("seq-{}", job.index));
+    let res = work.join(format!("res-{}", job.index));
+    let (cameras, fps) = simulate_into(job, &seq)?;
+    track_into(&seq, &res, job.tracker)?;
+    let score = score(&res, &seq)?;
+    match keep {
+        Some(dir) => {
+            let to = dir.join(run_folder_name(job, cameras, fps));
+            std::fs::create_dir_all(&to).map_err(|e| Error::io(&to, e))?;
+            std::fs::rename(&seq, to.join("seq")).map_err(|e| Error::io(&to, e))?;
+            std::fs::rename(&res, to.join("res")).map_err(|e| Error::io(&to, e))?;
+        }
+        None => {
+            let _ = std::fs::remove_dir_all(&seq);
+            let _ = std::fs::remove_dir_all(&res);
+        }
+    }
+    Ok(Run {
+        index: job.index,
+        cell: job.cell.clone(),
+        cameras,
+        fps,
+        seed: job.overrides.seed.unwrap_or(job.scene.seed),
+        tracker: job.tracker,
+        score,
+    })
 }
 
 /// Runs the sweep (or its shard) in parallel; `work` is a scratch folder; `progress()` is
@@ -386,76 +527,30 @@ pub fn write_outputs(out: &Path, runs: &[Run]) -> Result<Vec<CellSummary>> {
 }
 
 /// An output folder under construction, beside its target (`.NAME.partial-PID`): renamed
-/// into place by [`OutputDir::commit`], removed if dropped before, so a failed sweep leaves
-/// no output folder and an earlier one intact.
+/// into place by [`OutputDir::commit`], removed if dropped before (or by an interrupt, see
+/// [`trellis_model::sequence::remove_staged`]), so a failed sweep leaves no output folder
+/// and an earlier one intact.
 pub struct OutputDir {
-    tmp: PathBuf,
-    target: PathBuf,
-    done: bool,
+    dir: StagedDir,
 }
 
 impl OutputDir {
     /// Checks that `target` may be replaced (missing, empty, or an earlier bench output with
     /// a `runs.csv`) and creates the folder under construction.
     pub fn new(target: &Path) -> Result<OutputDir> {
-        if target.exists() {
-            let empty = std::fs::read_dir(target)
-                .map(|mut d| d.next().is_none())
-                .unwrap_or(false);
-            if !empty && !target.join("runs.csv").is_file() {
-                return Err(Error::invalid(
-                    target,
-                    "--out",
-                    "exists and is not a bench output folder (no runs.csv); choose another",
-                ));
-            }
-        }
-        let name = target
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "bench".into());
-        let parent = target
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
-        let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
         Ok(OutputDir {
-            tmp,
-            target: target.to_path_buf(),
-            done: false,
+            dir: StagedDir::new(target, "runs.csv", "a bench output folder")?,
         })
     }
 
     /// The folder under construction.
     pub fn path(&self) -> &Path {
-        &self.tmp
+        self.dir.path()
     }
 
     /// Moves the folder into place (replacing an earlier output).
-    pub fn commit(mut self) -> Result<()> {
-        let io = |e| Error::io(&self.target, e);
-        if self.target.exists() {
-            let old = self.tmp.with_extension("old");
-            let _ = std::fs::remove_dir_all(&old);
-            std::fs::rename(&self.target, &old).map_err(io)?;
-            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
-            let _ = std::fs::remove_dir_all(&old);
-        } else {
-            std::fs::rename(&self.tmp, &self.target).map_err(io)?;
-        }
-        self.done = true;
-        Ok(())
-    }
-}
-
-impl Drop for OutputDir {
-    fn drop(&mut self) {
-        if !self.done {
-            let _ = std::fs::remove_dir_all(&self.tmp);
-        }
+    pub fn commit(self) -> Result<()> {
+        self.dir.commit()
     }
 }
 

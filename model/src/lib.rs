@@ -21,7 +21,7 @@ pub use detections::{CameraMeta, Frame, Meta, Observations};
 pub use error::{Error, Result};
 pub use result::{FrameResult, Summary};
 pub use rig::Rig;
-pub use sequence::{ObservedSequence, Sequence, Staging};
+pub use sequence::{ObservedSequence, Sequence, StagedDir, Staging};
 pub use shapes::{Shape, ShapeKind};
 pub use subject::Subject;
 pub use truth::{Label, Truth};

@@ -15,6 +15,7 @@ use crate::rig::Rig;
 use crate::subject::Subject;
 use crate::truth::Truth;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 
 /// The tracker's input, loaded from `SEQDIR/observations/`.
 pub struct ObservedSequence {
@@ -136,77 +137,158 @@ impl ObservedSequence {
     }
 }
 
-/// A sequence folder under construction; dropped without [`Staging::commit`], it is removed.
-pub struct Staging {
+/// Folders under construction in this process (for [`remove_staged`]), and whether an
+/// interrupt has come (after which nothing is committed).
+struct Registry {
+    dirs: Vec<PathBuf>,
+    interrupted: bool,
+}
+
+static STAGED: Mutex<Registry> = Mutex::new(Registry {
+    dirs: Vec::new(),
+    interrupted: false,
+});
+
+fn registry() -> MutexGuard<'static, Registry> {
+    // A panic while holding the lock leaves the list usable.
+    STAGED.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Removes every folder under construction and refuses any later commit: what an interrupt
+/// handler calls before the process exits, so a Ctrl-C leaves neither an output folder nor a
+/// hidden partial one. Safe to call again (the work may still be writing); returns how many
+/// folders were still there.
+pub fn remove_staged() -> usize {
+    let mut reg = registry();
+    reg.interrupted = true;
+    let mut n = 0;
+    for d in &reg.dirs {
+        if d.exists() {
+            n += 1;
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+    n
+}
+
+/// An output folder under construction beside its target (`.NAME.partial-PID`): renamed
+/// into place by [`StagedDir::commit`], removed if dropped before or by [`remove_staged`],
+/// so a failure or an interrupt leaves no output folder (and an earlier one intact).
+pub struct StagedDir {
     tmp: PathBuf,
     target: PathBuf,
     done: bool,
 }
 
-impl Staging {
-    /// Checks that `target` can be written (an existing Trellis sequence there is replaced on
-    /// commit; any other non-empty folder is refused) and creates the temporary folder.
-    pub fn new(target: &Path) -> Result<Staging> {
+impl StagedDir {
+    /// Checks that `target` may be replaced — missing, empty, or holding `marker` (a file
+    /// of the kind of folder written here, e.g. `observations/meta.toml`) — and creates the
+    /// folder under construction. `what` names that kind in the error.
+    pub fn new(target: &Path, marker: &str, what: &str) -> Result<StagedDir> {
         if target.exists() {
-            let is_sequence = target.join("observations/meta.toml").is_file();
+            let ours = target.join(marker).is_file();
             let empty = std::fs::read_dir(target)
                 .map(|mut d| d.next().is_none())
                 .unwrap_or(false);
-            if !is_sequence && !empty {
+            if !ours && !empty {
                 return Err(Error::invalid(
                     target,
                     "--out",
-                    "exists and is not a Trellis sequence folder; choose another",
+                    format!("exists and is not {what} (no {marker}); choose another"),
                 ));
             }
         }
         let name = target
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "sequence".into());
+            .unwrap_or_else(|| "out".into());
         let parent = target
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
         let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&tmp);
-        for sub in ["observations", "truth"] {
-            std::fs::create_dir_all(tmp.join(sub)).map_err(|e| Error::io(target, e))?;
+        let mut reg = registry();
+        if reg.interrupted {
+            return Err(Error::Model("interrupted".into()));
         }
-        Ok(Staging {
+        let _ = std::fs::remove_dir_all(&tmp);
+        std::fs::create_dir_all(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        reg.dirs.push(tmp.clone());
+        Ok(StagedDir {
             tmp,
             target: target.to_path_buf(),
             done: false,
         })
     }
 
-    /// The folder under construction (for extra content such as `images/`).
+    /// The folder under construction.
     pub fn path(&self) -> &Path {
         &self.tmp
     }
 
-    /// Writes the sequence into the temporary folder and moves it into place.
-    pub fn commit(mut self, seq: &Sequence) -> Result<()> {
-        write_into(&self.tmp, seq)?;
+    /// The folder it will become.
+    pub fn target(&self) -> &Path {
+        &self.target
+    }
+
+    /// Moves the folder into place (replacing an earlier one); refused after an interrupt.
+    pub fn commit(mut self) -> Result<()> {
+        let mut reg = registry();
+        if reg.interrupted {
+            return Err(Error::Model("interrupted".into()));
+        }
         let io = |e| Error::io(&self.target, e);
         if self.target.exists() {
             let old = self.tmp.with_extension("old");
+            let _ = std::fs::remove_dir_all(&old);
             std::fs::rename(&self.target, &old).map_err(io)?;
             std::fs::rename(&self.tmp, &self.target).map_err(io)?;
             let _ = std::fs::remove_dir_all(&old);
         } else {
             std::fs::rename(&self.tmp, &self.target).map_err(io)?;
         }
+        reg.dirs.retain(|d| d != &self.tmp);
         self.done = true;
         Ok(())
     }
 }
 
-impl Drop for Staging {
+impl Drop for StagedDir {
     fn drop(&mut self) {
         if !self.done {
+            let mut reg = registry();
             let _ = std::fs::remove_dir_all(&self.tmp);
+            reg.dirs.retain(|d| d != &self.tmp);
         }
+    }
+}
+
+/// A sequence folder under construction; dropped without [`Staging::commit`], it is removed.
+pub struct Staging {
+    dir: StagedDir,
+}
+
+impl Staging {
+    /// Checks that `target` can be written (an existing Trellis sequence there is replaced on
+    /// commit; any other non-empty folder is refused) and creates the temporary folder.
+    pub fn new(target: &Path) -> Result<Staging> {
+        let dir = StagedDir::new(target, "observations/meta.toml", "a Trellis sequence folder")?;
+        for sub in ["observations", "truth"] {
+            std::fs::create_dir_all(dir.path().join(sub)).map_err(|e| Error::io(target, e))?;
+        }
+        Ok(Staging { dir })
+    }
+
+    /// The folder under construction (for extra content such as `images/`).
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Writes the sequence into the temporary folder and moves it into place.
+    pub fn commit(self, seq: &Sequence) -> Result<()> {
+        write_into(self.dir.path(), seq)?;
+        self.dir.commit()
     }
 }
 
