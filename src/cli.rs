@@ -4,7 +4,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use trellis_model::result::{write_results, Summary};
+use trellis_model::result::Summary;
+use trellis_model::result_stream::ResultStream;
 use trellis_model::ObservedSequence;
 use trellis_model::Sequence;
 use trellis_model::{StagedDir, Staging};
@@ -12,7 +13,7 @@ use trellis_sim::render::write_camera_image;
 use trellis_sim::simulate::simulate_with_images;
 use trellis_sim::{simulate as run_simulation, Overrides, Scene};
 use trellis_tracker::labeller3d::Labeller3dConfig;
-use trellis_tracker::run::{track_sequence, track_sequence_3d, TrackRun};
+use trellis_tracker::run::{track_sequence, track_stream, track_stream_3d, TrackRun, WINDOW_S};
 use trellis_tracker::{TrackerConfig, TrackerKind};
 
 #[derive(Args)]
@@ -277,22 +278,12 @@ pub fn run_tracker(seq: ObservedSequence, cfg: TrackerConfig, show_progress: boo
     run
 }
 
-/// [`run_tracker`] for the 3D-first labeller.
-fn run_labeller_3d(seq: ObservedSequence, cfg: Labeller3dConfig) -> TrackRun {
-    let pb = progress_bar(seq.meta.frames, "labelling");
-    let run = track_sequence_3d(seq, cfg, &|| pb.inc(1));
-    pb.finish_and_clear();
-    for w in run.warnings.iter().take(5) {
-        eprintln!("warning: {w}");
-    }
-    run
-}
-
 /// Tracks the sequence in `args.seqdir` with the tracker `args` choose (and the rig and
 /// subject they may override) and writes the result folder `args.out`.
 fn track_to(args: &TrackArgs) -> Result<Summary> {
     let (seqdir, out) = (&args.seqdir, &args.out);
-    let mut seq = ObservedSequence::load(seqdir)?;
+    // The detections are read, and the results written, frame by frame.
+    let (mut seq, detections) = ObservedSequence::open(seqdir)?;
     if let Some(rig) = &args.rig {
         seq = seq.with_rig(rig).context("--rig")?;
     }
@@ -301,20 +292,22 @@ fn track_to(args: &TrackArgs) -> Result<Summary> {
     }
     let fps = seq.meta.fps;
     let staging = StagedDir::new(out, "summary.json", "a tracking result folder")?;
+    let writing = || format!("writing {}", out.display());
+    let mut stream = ResultStream::create(staging.path(), &seq.subject).with_context(writing)?;
+    let pb = progress_bar(seq.meta.frames, "tracking");
     let run = match args.tracker {
-        TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
-        _ => run_tracker(seq, args.config(), true),
-    };
-    write_results(
-        staging.path(),
-        &run.best,
-        Some(&run.online),
-        &run.subject,
-        fps,
-        &run.summary,
-    )
-    .and_then(|()| staging.commit())
-    .with_context(|| format!("writing {}", out.display()))?;
+        TrackerKind::ThreeD => track_stream_3d(seq, detections, args.config_3d(), &mut stream, &|| pb.inc(1)),
+        _ => track_stream(seq, detections, args.config(), WINDOW_S, &mut stream, &|| pb.inc(1)),
+    }
+    .with_context(writing)?;
+    pb.finish_and_clear();
+    for w in run.warnings.iter().take(5) {
+        eprintln!("warning: {w}");
+    }
+    stream
+        .finish(&run.subject, fps, &run.summary)
+        .and_then(|()| staging.commit())
+        .with_context(writing)?;
     Ok(run.summary)
 }
 

@@ -10,6 +10,7 @@ pub mod error;
 pub mod mjcf;
 pub mod qca;
 pub mod result;
+pub mod result_stream;
 pub mod rig;
 pub mod sequence;
 pub mod shapes;
@@ -17,7 +18,7 @@ pub mod subject;
 pub mod truth;
 
 pub use camera::{Camera, Distortion};
-pub use detections::{CameraMeta, Frame, Meta, Observations};
+pub use detections::{CameraMeta, DetectionStream, Frame, Meta, Observations};
 pub use error::{Error, Result};
 pub use result::{FrameResult, Summary};
 pub use rig::Rig;

@@ -9,7 +9,7 @@
 //! camera-frames (`images/cam{c}/{frame:06}.png` and `{frame:06}_depth.exr`); they are
 //! neither observations (a tracker reads detections, not pixels) nor truth strictly, so they
 //! sit apart from both. The simulator writes them into [`Staging::path`].
-use crate::detections::{Meta, Observations};
+use crate::detections::{DetectionStream, Meta, Observations};
 use crate::error::{write_atomic, Error, Result};
 use crate::rig::Rig;
 use crate::subject::Subject;
@@ -34,6 +34,26 @@ pub struct ObservedSequence {
 impl ObservedSequence {
     /// Loads `dir/observations/` (or `dir` itself if it is the observations folder).
     pub fn load(dir: &Path) -> Result<ObservedSequence> {
+        let (mut seq, path) = ObservedSequence::load_parts(dir)?;
+        let (observations, warnings) = Observations::load(&path, seq.meta.frames, seq.meta.cameras.len())?;
+        seq.observations = observations;
+        seq.warnings = warnings;
+        Ok(seq)
+    }
+
+    /// [`ObservedSequence::load`] with the detections left in the file, to be read frame by
+    /// frame from the returned stream (every line is checked, and the file's warnings
+    /// gathered, before this returns; `observations` stays empty and `warnings` holds the
+    /// stream's).
+    pub fn open(dir: &Path) -> Result<(ObservedSequence, DetectionStream)> {
+        let (mut seq, path) = ObservedSequence::load_parts(dir)?;
+        let stream = DetectionStream::open(&path, seq.meta.frames, seq.meta.cameras.len())?;
+        seq.warnings = stream.warnings.clone();
+        Ok((seq, stream))
+    }
+
+    /// Everything but the detections, and the path of `detections.csv`.
+    fn load_parts(dir: &Path) -> Result<(ObservedSequence, PathBuf)> {
         let obs_dir = if dir.join("observations").is_dir() {
             dir.join("observations")
         } else {
@@ -52,15 +72,14 @@ impl ObservedSequence {
         let rig = Rig::load(&rig_path)?;
         check_rig(&rig, &meta, &rig_path)?;
         let subject = Subject::load(&obs_dir.join(&meta.subject), &meta.markers)?;
-        let (observations, warnings) =
-            Observations::load(&obs_dir.join("detections.csv"), meta.frames, meta.cameras.len())?;
-        Ok(ObservedSequence {
+        let seq = ObservedSequence {
             meta,
             rig,
             subject,
-            observations,
-            warnings,
-        })
+            observations: Observations::default(),
+            warnings: Vec::new(),
+        };
+        Ok((seq, obs_dir.join("detections.csv")))
     }
 }
 

@@ -3,11 +3,14 @@
 //! every frame through the 3D-first labeller ([`track_sequence_3d`]).
 use crate::labeller3d::{Labeller3d, Labeller3dConfig};
 use crate::mht::{Tracker, TrackerConfig};
+use std::collections::VecDeque;
 use std::time::Instant;
 use trellis_model::result::Summary;
+use trellis_model::result_stream::ResultStream;
 use trellis_model::subject::Subject;
 use trellis_model::FrameResult;
 use trellis_model::ObservedSequence;
+use trellis_model::{DetectionStream, Result};
 
 /// The outcome of [`track_sequence`].
 pub struct TrackRun {
@@ -136,4 +139,181 @@ pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress:
         subject: labeller.into_subject(),
         warnings,
     }
+}
+
+/// The trellis window of [`track_stream`] (s): the most of the capture the MHT holds. The
+/// paths of the default tracker meet within a few frames, so this is only ever reached when
+/// they have not met for that long (then the frame is decided by pruning, see
+/// [`Tracker::with_window`]).
+pub const WINDOW_S: f64 = 10.0;
+
+/// What [`track_stream`] and [`track_stream_3d`] give back; the results are in the stream.
+pub struct StreamRun {
+    /// Timing and per-stage cost of the run (written as summary.json by `finish`).
+    pub summary: Summary,
+    /// The subject tracked (the body the poses are of).
+    pub subject: Subject,
+    /// Input problems worked around (the first ones; `summary.warnings` counts them all).
+    pub warnings: Vec<String>,
+}
+
+/// [`track_sequence`] reading the detections frame by frame from `detections` and writing
+/// each frame to `out` once decided (within `window_s` seconds, see [`Tracker::with_window`]),
+/// so memory does not grow with the capture; the files are the same as [`track_sequence`]'s
+/// written whole. `seq` is the sequence as [`ObservedSequence::open`] gives it.
+pub fn track_stream(
+    seq: ObservedSequence,
+    detections: DetectionStream,
+    cfg: TrackerConfig,
+    window_s: f64,
+    out: &mut ResultStream,
+    progress: &dyn Fn(),
+) -> Result<StreamRun> {
+    let ObservedSequence {
+        meta,
+        rig,
+        subject,
+        mut warnings,
+        ..
+    } = seq;
+    let warned_in = detections.warned;
+    let (states, hypotheses, lag) = (cfg.states, cfg.hypotheses, cfg.lag);
+    let window = ((window_s * meta.fps).ceil() as usize).max(1);
+    let mut tracker = Tracker::new(subject, rig, cfg, meta.fps).with_window(window);
+    // The last decided frames, for the fixed-lag output's tail at the end.
+    let mut recent: VecDeque<(usize, FrameResult)> = VecDeque::new();
+    let mut online = 0;
+    let t = Instant::now();
+    for frame in detections {
+        let frame = frame?;
+        if let Some(r) = tracker.push(&frame.cameras) {
+            out.online(&r)?;
+            online += 1;
+        }
+        write_decided(&mut tracker, out, &mut recent, lag + 1)?;
+        progress();
+    }
+    let elapsed = t.elapsed().as_secs_f64();
+    let first_rest = out.frames();
+    let rest = tracker.rest_of_best_path();
+    {
+        let mut data = tracker.subject().data();
+        for r in &rest {
+            out.best(r, tracker.subject(), &mut data)?;
+        }
+    }
+    // The fixed-lag output's last L frames are the best path's.
+    for f in online..tracker.frames() {
+        match f.checked_sub(first_rest) {
+            Some(i) => out.online(&rest[i])?,
+            None => {
+                let (_, r) = recent.iter().find(|(k, _)| *k == f).expect("kept for the tail");
+                out.online(r)?;
+            }
+        }
+    }
+    let stage = tracker.stage_times();
+    let n = meta.frames.max(1) as f64;
+    warnings.extend(tracker.warnings());
+    let summary = Summary {
+        frames: meta.frames,
+        ms_per_frame: 1e3 * elapsed / n,
+        states,
+        hypotheses,
+        fps: meta.fps,
+        stage_ms_per_frame: [
+            ("association", stage.association),
+            ("visibility", stage.visibility),
+            ("solving", stage.solving),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
+        .collect(),
+        warnings: warned_in + tracker.warning_count(),
+        subject: tracker.subject_report(),
+    };
+    Ok(StreamRun {
+        summary,
+        subject: tracker.into_subject(),
+        warnings,
+    })
+}
+
+/// Writes the frames the tracker decided, keeping the last `keep` for the online tail.
+fn write_decided(
+    tracker: &mut Tracker,
+    out: &mut ResultStream,
+    recent: &mut VecDeque<(usize, FrameResult)>,
+    keep: usize,
+) -> Result<()> {
+    let decided = tracker.take_decided();
+    if decided.is_empty() {
+        return Ok(());
+    }
+    let mut data = tracker.subject().data();
+    for r in decided {
+        out.best(&r, tracker.subject(), &mut data)?;
+        recent.push_back((out.frames() - 1, r));
+        if recent.len() > keep {
+            recent.pop_front();
+        }
+    }
+    Ok(())
+}
+
+/// [`track_sequence_3d`] reading the detections frame by frame and writing each frame to
+/// `out` as it is labelled (the labeller never revises one).
+pub fn track_stream_3d(
+    seq: ObservedSequence,
+    detections: DetectionStream,
+    cfg: Labeller3dConfig,
+    out: &mut ResultStream,
+    progress: &dyn Fn(),
+) -> Result<StreamRun> {
+    let ObservedSequence {
+        meta,
+        rig,
+        subject,
+        mut warnings,
+        ..
+    } = seq;
+    let warned_in = detections.warned;
+    let mut labeller = Labeller3d::new(subject, rig, cfg, meta.fps);
+    let mut data = labeller.subject().data();
+    let t = Instant::now();
+    for frame in detections {
+        let r = labeller.push(&frame?.cameras);
+        out.best(&r, labeller.subject(), &mut data)?;
+        out.online(&r)?;
+        progress();
+    }
+    let elapsed = t.elapsed().as_secs_f64();
+    let stage = labeller.stage_times();
+    let n = meta.frames.max(1) as f64;
+    let input_warnings = labeller.warnings().len();
+    warnings.extend(labeller.warnings().iter().cloned());
+    let summary = Summary {
+        frames: meta.frames,
+        ms_per_frame: 1e3 * elapsed / n,
+        states: 0,
+        hypotheses: 0,
+        fps: meta.fps,
+        stage_ms_per_frame: [
+            ("reconstruction", stage.reconstruction),
+            ("labelling", stage.labelling),
+            ("solving", stage.solving),
+            ("boot", stage.boot),
+            ("reacquisition", stage.reacquisition),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
+        .collect(),
+        warnings: warned_in + input_warnings,
+        subject: None,
+    };
+    Ok(StreamRun {
+        summary,
+        subject: labeller.into_subject(),
+        warnings,
+    })
 }

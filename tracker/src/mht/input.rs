@@ -10,23 +10,32 @@ use trellis_model::rig::Rig;
 /// Every frame's detections as the tracker used them, and the map back to the input.
 #[derive(Clone, Debug, Default)]
 pub(super) struct InputLog {
+    /// The frame number of the first frame held (earlier ones were dropped, decided).
+    first: usize,
     /// Per frame and camera, the input index of each detection the tracker used.
     used: Vec<Vec<Vec<usize>>>,
     /// Per frame and camera, the number of input detections.
     counts: Vec<Vec<usize>>,
     /// The used detections of every frame recorded with [`InputLog::keep`].
     frames: Vec<Vec<Vec<Point2<f64>>>>,
+    /// The first [`MAX_WARNINGS`] warnings' texts.
     warnings: Vec<String>,
+    /// Warnings given, including those whose text was not kept.
+    warned: usize,
 }
+
+/// Warnings whose text is kept (the rest are counted): a camera that sends junk every frame
+/// of an hour-long capture must not fill the memory with messages.
+pub(super) const MAX_WARNINGS: usize = 100;
 
 impl InputLog {
     /// The usable detections of the next frame (one list per camera of `rig`); records the
     /// index map and warns about what was left out.
     pub(super) fn sanitise(&mut self, rig: &Rig, frame: &[Vec<Point2<f64>>]) -> Vec<Vec<Point2<f64>>> {
-        let k = self.used.len();
+        let k = self.first + self.used.len();
         let n = rig.cameras.len();
         if frame.len() != n {
-            self.warnings.push(format!(
+            self.warn(format!(
                 "frame {k}: {} camera lists for a rig of {n}; missing cameras treated as empty",
                 frame.len()
             ));
@@ -40,7 +49,7 @@ impl InputLog {
                 .filter(|&i| dets[i].x.is_finite() && dets[i].y.is_finite() && cam.in_image(&dets[i]))
                 .collect();
             if idx.len() != dets.len() {
-                self.warnings.push(format!(
+                self.warn(format!(
                     "frame {k}, camera {c}: ignored {} non-finite or off-image detections",
                     dets.len() - idx.len()
                 ));
@@ -61,7 +70,16 @@ impl InputLog {
 
     /// The sanitised detections of frame `k`.
     pub(super) fn frame(&self, k: usize) -> &[Vec<Point2<f64>>] {
-        &self.frames[k]
+        &self.frames[k - self.first]
+    }
+
+    /// Drops what was kept of the frames before `k` (decided and written).
+    pub(super) fn drop_before(&mut self, k: usize) {
+        let n = k.saturating_sub(self.first).min(self.used.len());
+        self.used.drain(..n);
+        self.counts.drain(..n);
+        self.frames.drain(..n.min(self.frames.len()));
+        self.first += n;
     }
 
     /// Labels of an association of frame `k`, as input detection → marker per camera.
@@ -70,6 +88,7 @@ impl InputLog {
             .iter()
             .enumerate()
             .map(|(c, a)| {
+                let k = k - self.first;
                 let mut l = vec![None; self.counts[k][c]];
                 for (m, d) in a.iter().enumerate() {
                     if let Some(q) = d {
@@ -81,9 +100,21 @@ impl InputLog {
             .collect()
     }
 
-    /// Warnings about the input so far.
+    fn warn(&mut self, text: String) {
+        if self.warnings.len() < MAX_WARNINGS {
+            self.warnings.push(text);
+        }
+        self.warned += 1;
+    }
+
+    /// Warnings about the input so far (the first [`MAX_WARNINGS`]).
     pub(super) fn warnings(&self) -> &[String] {
         &self.warnings
+    }
+
+    /// How many warnings were given.
+    pub(super) fn warned(&self) -> usize {
+        self.warned
     }
 }
 

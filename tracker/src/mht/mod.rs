@@ -150,6 +150,22 @@ pub struct Tracker {
     monitor: Monitor,
     shape: ShapeFit,
     times: StageTimes,
+    /// With [`Tracker::with_window`]: the most frames held, and what was decided.
+    window: Option<Window>,
+}
+
+/// The fixed window of [`Tracker::with_window`]: frames of the best path that no later frame
+/// can change are handed out ([`Tracker::take_decided`]) and dropped, so memory does not grow
+/// with the capture.
+struct Window {
+    /// Most frames held (at least L + 2, for the fixed-lag output).
+    frames: usize,
+    /// The next frame to decide.
+    next: usize,
+    /// Decided frames not yet taken.
+    decided: Vec<FrameResult>,
+    /// Decisions forced because the paths had not met within the window.
+    forced: usize,
 }
 
 impl Tracker {
@@ -183,7 +199,108 @@ impl Tracker {
             trellis: Trellis::default(),
             input: InputLog::default(),
             times: StageTimes::default(),
+            window: None,
         }
+    }
+
+    /// Holds at most `frames` frames (at least L + 2): frame k of the best path is decided
+    /// once every retained hypothesis descends from one node at frame k + 1 (they all will
+    /// from then on, so the final best path passes there: the answer is exactly the one
+    /// without a window) and the shape fit is done (the subject the frame is relabelled
+    /// with is then the final one). When the paths have not met `frames` frames back, the
+    /// hypotheses off the best path there are pruned (N-scan pruning) and the frame decided
+    /// anyway — the window's only cost, counted in the warnings. Decided frames come out of
+    /// [`Tracker::take_decided`]; [`Tracker::rest_of_best_path`] gives the others at the end.
+    pub fn with_window(mut self, frames: usize) -> Tracker {
+        self.window = Some(Window {
+            frames: frames.max(self.ctx.cfg.lag + 2),
+            next: 0,
+            decided: Vec::new(),
+            forced: 0,
+        });
+        self
+    }
+
+    /// The frames decided since the last call, in order (see [`Tracker::with_window`]).
+    pub fn take_decided(&mut self) -> Vec<FrameResult> {
+        self.window
+            .as_mut()
+            .map_or_else(Vec::new, |w| std::mem::take(&mut w.decided))
+    }
+
+    /// The best path over the frames not yet decided (all of them without a window).
+    pub fn rest_of_best_path(&self) -> Vec<FrameResult> {
+        let first = self.window.as_ref().map_or(0, |w| w.next);
+        let Some(last) = self.trellis.len().checked_sub(1) else {
+            return Vec::new();
+        };
+        if first > last {
+            return Vec::new();
+        }
+        let from = first.saturating_sub(1).max(self.trellis.first());
+        let idx = self.trellis.path_to(last, 0, from);
+        (first..=last)
+            .into_par_iter()
+            .map_init(
+                || self.ctx.pool.get(&self.ctx.subject),
+                |solver, k| self.smoothed(solver, k, &|f| idx[f - from]),
+            )
+            .collect()
+    }
+
+    /// Decides what the window allows after a frame (see [`Tracker::with_window`]) and drops
+    /// what no stage needs again.
+    fn decide(&mut self) {
+        let Some(w) = self.window.as_ref() else { return };
+        let (frames, next) = (w.frames, w.next);
+        let Some(last) = self.trellis.len().checked_sub(1) else {
+            return;
+        };
+        let settled = self.shape.settled();
+        // Frames before the meeting point are decided (smoothing reads one frame ahead).
+        let met = self.trellis.coalesced();
+        let mut upto = match met {
+            Some((f, _)) if settled => f.max(next),
+            _ => next,
+        };
+        let mut end = met.filter(|_| settled);
+        let mut forced = false;
+        if last + 1 - next > frames {
+            // Forced: by pruning when the paths have not met, and in any case before the
+            // shape is settled (the frames are relabelled with the body as it is now).
+            let f = last + 1 - frames;
+            if met.is_none_or(|(m, _)| m < f) {
+                let node = self.trellis.best_path_from(f)[0];
+                self.trellis.keep_descendants_of(f, node);
+                end = Some((f, node));
+                forced = true;
+            } else {
+                end = met;
+                forced |= !settled;
+            }
+            upto = upto.max(f);
+        }
+        if upto > next {
+            let (f, node) = end.expect("a decision point");
+            let from = next.saturating_sub(1).max(self.trellis.first());
+            let idx = self.trellis.path_to(f, node, from);
+            let mut solver = self.ctx.pool.get(&self.ctx.subject);
+            let decided: Vec<FrameResult> = (next..upto)
+                .map(|k| self.smoothed(&mut solver, k, &|j| idx[j - from]))
+                .collect();
+            drop(solver);
+            let w = self.window.as_mut().expect("checked");
+            w.decided.extend(decided);
+            w.next = upto;
+            w.forced += if forced { upto - next } else { 0 };
+        }
+        // Kept: the frame before the next to decide (smoothing), and from frame k − L on for
+        // the next fixed-lag output (which walks back one frame before it).
+        let keep = upto
+            .saturating_sub(1)
+            .min((last + 1).saturating_sub(self.ctx.cfg.lag + 1));
+        self.trellis.drop_before(keep);
+        self.input.drop_before(keep);
     }
 
     /// Replaces the constant-velocity predictor.
@@ -212,14 +329,38 @@ impl Tracker {
         &self.ctx.cfg
     }
 
-    /// Warnings about the input so far (skipped detections, missing cameras), and one for
-    /// camera predictions that had a non-finite marker (made unpredictable instead).
+    /// Warnings about the input so far (skipped detections, missing cameras: the first
+    /// hundred), one for camera predictions that had a non-finite marker (made unpredictable
+    /// instead), and one for decisions the window forced.
     pub fn warnings(&self) -> Vec<String> {
         let mut w = self.input.warnings().to_vec();
+        if self.input.warned() > w.len() {
+            w.push(format!(
+                "… and {} more warnings about the input",
+                self.input.warned() - w.len()
+            ));
+        }
+        w.extend(self.own_warnings());
+        w
+    }
+
+    /// How many warnings were given ([`Tracker::warnings`] lists the first ones).
+    pub fn warning_count(&self) -> usize {
+        self.input.warned() + self.own_warnings().len()
+    }
+
+    fn own_warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
         let n = self.ctx.unpredictable.load(std::sync::atomic::Ordering::Relaxed);
         if n > 0 {
             w.push(format!(
                 "{n} camera predictions had a non-finite marker (a pose solved to NaN?); those markers were treated as unpredictable"
+            ));
+        }
+        if let Some(win) = self.window.as_ref().filter(|w| w.forced > 0) {
+            w.push(format!(
+                "{} frames were decided by pruning: the hypotheses had not met within the window of {} frames",
+                win.forced, win.frames
             ));
         }
         w
@@ -428,7 +569,9 @@ impl Tracker {
         if let Some(f) = committed {
             self.offer_to_shape(f);
         }
-        committed.map(|f| self.path_result(f))
+        let online = committed.map(|f| self.path_result(f));
+        self.decide();
+        online
     }
 
     /// Offers committed frame `f` of the best path to the shape fit, and takes the rebuilt
@@ -480,8 +623,10 @@ impl Tracker {
         self.trellis.map(|k, n| self.hypothesis(k, n))
     }
 
-    /// The best path over the whole sequence (revising earlier frames).
+    /// The best path over the whole sequence (revising earlier frames); with a window, only
+    /// while nothing was decided (else see [`Tracker::rest_of_best_path`]).
     pub fn best_path(&self) -> Vec<FrameResult> {
+        assert_eq!(self.trellis.first(), 0, "frames were dropped: use rest_of_best_path");
         let idx = self.trellis.best_path_indices();
         (0..self.trellis.len())
             .into_par_iter()

@@ -19,6 +19,9 @@ use crate::config::ShapeConfig;
 use crate::solver::Observation;
 use trellis_model::{Rig, Subject};
 
+/// Fits of the whole shape made while tracking (at `first_fit_samples`, twice and four times).
+const FITS: usize = 3;
+
 /// The shape estimate and the labelled frames it is fitted to.
 pub(super) struct ShapeFit {
     cfg: ShapeConfig,
@@ -62,6 +65,11 @@ impl ShapeFit {
     /// Fits of the whole shape made so far.
     pub(super) fn fits(&self) -> usize {
         self.fits
+    }
+
+    /// Whether the shape will not change again (off, or every fit made).
+    pub(super) fn settled(&self) -> bool {
+        !self.cfg.enabled || self.fits >= FITS
     }
 
     /// Whether the start-up scale should still be fitted.
@@ -115,7 +123,7 @@ impl ShapeFit {
         obs: Vec<Observation>,
         detections: usize,
     ) -> Option<(Subject, f64)> {
-        if !self.cfg.enabled || self.fits >= 3 {
+        if !self.cfg.enabled || self.fits >= FITS {
             return None;
         }
         if self.last.is_some_and(|l| k < l + self.every) {

@@ -4,6 +4,10 @@
 //! point. The fixed-lag output commits frame k − L of the best path as frame k arrives.
 //! Generic over the node ([`Linked`]) so the tracker's own nodes and the public
 //! [`Hypothesis`] view (the demo's figures) walk their paths the same way.
+//!
+//! Frames before [`Trellis::first`] may have been dropped (the tracker's fixed window, see
+//! `Tracker::with_window`): every path through the retained frames has met by then
+//! ([`Trellis::coalesced`]), so what was dropped is decided. Frame numbers stay absolute.
 use crate::association::CameraAssociation;
 use nalgebra::DMatrix;
 
@@ -17,19 +21,36 @@ pub trait Linked {
 /// Nodes per frame, best first, with back-pointers into the previous frame.
 #[derive(Clone, Debug)]
 pub struct Trellis<N> {
+    /// The frame number of `frames[0]` (frames before it were dropped).
+    first: usize,
     frames: Vec<Vec<N>>,
 }
 
 impl<N> Default for Trellis<N> {
     fn default() -> Self {
-        Trellis { frames: Vec::new() }
+        Trellis {
+            first: 0,
+            frames: Default::default(),
+        }
     }
 }
 
 impl<N> Trellis<N> {
     /// A trellis of the given frames (each best first).
     pub fn from_frames(frames: Vec<Vec<N>>) -> Trellis<N> {
-        Trellis { frames }
+        Trellis { first: 0, frames }
+    }
+
+    /// The first frame still held (0 unless frames were dropped).
+    pub fn first(&self) -> usize {
+        self.first
+    }
+
+    /// Drops the frames before `k` (they must be decided).
+    pub(crate) fn drop_before(&mut self, k: usize) {
+        let n = k.saturating_sub(self.first).min(self.frames.len());
+        self.frames.drain(..n);
+        self.first += n;
     }
 
     /// Appends the next frame's nodes (best first).
@@ -37,9 +58,9 @@ impl<N> Trellis<N> {
         self.frames.push(nodes);
     }
 
-    /// Frames so far.
+    /// Frames so far (dropped ones included).
     pub fn len(&self) -> usize {
-        self.frames.len()
+        self.first + self.frames.len()
     }
 
     /// Whether no frame has arrived yet.
@@ -47,14 +68,16 @@ impl<N> Trellis<N> {
         self.frames.is_empty()
     }
 
-    /// Every frame's nodes.
+    /// Every held frame's nodes, from frame [`Trellis::first`] on.
     pub fn frames(&self) -> &[Vec<N>] {
         &self.frames
     }
 
-    /// The nodes of frame `k` (empty beyond the last frame).
+    /// The nodes of frame `k` (empty beyond the last frame, and before the first held).
     pub fn frame(&self, k: usize) -> &[N] {
-        self.frames.get(k).map_or(&[], Vec::as_slice)
+        k.checked_sub(self.first)
+            .and_then(|i| self.frames.get(i))
+            .map_or(&[], Vec::as_slice)
     }
 
     /// The latest frame's nodes (empty before the first frame).
@@ -69,8 +92,9 @@ impl<N> Trellis<N> {
     /// The same trellis with every node mapped by `f(frame, node)`.
     pub fn map<M>(&self, mut f: impl FnMut(usize, &N) -> M) -> Trellis<M> {
         Trellis {
+            first: self.first,
             frames: (self.frames.iter().enumerate())
-                .map(|(k, nodes)| nodes.iter().map(|n| f(k, n)).collect())
+                .map(|(i, nodes)| nodes.iter().map(|n| f(self.first + i, n)).collect())
                 .collect(),
         }
     }
@@ -78,7 +102,7 @@ impl<N> Trellis<N> {
     /// The frame committed by the fixed-lag output with lag `lag` now that the latest frame
     /// has arrived: k − L, once there are more than L frames.
     pub fn committed_frame(&self, lag: usize) -> Option<usize> {
-        self.frames.len().checked_sub(1 + lag)
+        self.len().checked_sub(1 + lag)
     }
 }
 
@@ -87,22 +111,68 @@ impl<N: Linked> Trellis<N> {
     /// the best node of the last frame followed back through its parents (a missing parent
     /// or an index past a frame's list stands for that frame's best or last node). Walks
     /// only the frames from the last back to `first`.
+    /// Panics if `first` was dropped.
     pub fn best_path_from(&self, first: usize) -> Vec<usize> {
-        let n = self.frames.len();
-        let mut out = vec![0; n.saturating_sub(first)];
-        let mut idx = 0;
-        for k in (first..n).rev() {
-            let nodes = &self.frames[k];
+        match self.len().checked_sub(1) {
+            Some(last) if first <= last => self.path_to(last, 0, first),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The node index, for each frame from `first` to `k`, of the path that ends at node
+    /// `node` of frame `k` (the same fallbacks as [`Trellis::best_path_from`]).
+    pub fn path_to(&self, k: usize, node: usize, first: usize) -> Vec<usize> {
+        assert!(first >= self.first, "frame {first} was dropped");
+        let mut out = vec![0; (k + 1).saturating_sub(first)];
+        let mut idx = node;
+        for f in (first..=k).rev() {
+            let nodes = self.frame(f);
             let i = idx.min(nodes.len().saturating_sub(1));
-            out[k - first] = i;
+            out[f - first] = i;
             idx = nodes.get(i).and_then(Linked::parent).unwrap_or(0);
         }
         out
     }
 
-    /// The node index per frame of the current best path over the whole trellis.
+    /// The node index per frame of the current best path over the whole trellis (only while
+    /// nothing was dropped: index `k` is frame `k`).
     pub fn best_path_indices(&self) -> Vec<usize> {
         self.best_path_from(0)
+    }
+
+    /// The latest frame where every node of the last frame has the same ancestor (among the
+    /// held frames), and that ancestor's index: every later node descends from the current
+    /// ones, so the path up to there is decided. `None` before the paths meet.
+    pub fn coalesced(&self) -> Option<(usize, usize)> {
+        let last = self.len().checked_sub(1)?;
+        let mut set: Vec<usize> = (0..self.last().len().max(1)).collect();
+        for f in (self.first..=last).rev() {
+            let nodes = self.frame(f);
+            let at: Vec<usize> = set.iter().map(|&i| i.min(nodes.len().saturating_sub(1))).collect();
+            if at.iter().all(|&i| i == at[0]) {
+                return Some((f, at[0]));
+            }
+            set = at
+                .iter()
+                .map(|&i| nodes.get(i).and_then(Linked::parent).unwrap_or(0))
+                .collect();
+            set.sort_unstable();
+            set.dedup();
+        }
+        None
+    }
+
+    /// Keeps, of the last frame's nodes, those whose path passes through node `node` of frame
+    /// `k` (N-scan pruning: what forces a decision when the paths have not met in the window).
+    /// The best node always does when `node` is on the best path.
+    pub(crate) fn keep_descendants_of(&mut self, k: usize, node: usize) {
+        let Some(last) = self.len().checked_sub(1) else { return };
+        let n = self.last().len();
+        let keep: Vec<bool> = (0..n).map(|i| self.path_to(last, i, k)[0] == node).collect();
+        if let Some(nodes) = self.frames.last_mut() {
+            let mut it = keep.iter();
+            nodes.retain(|_| *it.next().expect("one flag per node"));
+        }
     }
 }
 
@@ -277,5 +347,51 @@ mod tests {
         let m = t.map(|k, n| (k, n.parent));
         assert_eq!(m.frame(4), &[(4, Some(0))]);
         assert!(m.frame(9).is_empty());
+    }
+
+    /// `coalesced` is the latest frame where every last-frame node's path (walked by
+    /// `path_to`) has the same node, by brute force; pruning keeps exactly the last-frame
+    /// nodes whose path passes through the given node, in order; dropping frames keeps the
+    /// frame numbers and the paths through the frames held.
+    #[test]
+    fn paths_meet_where_brute_force_says_and_pruning_keeps_the_descendants() {
+        let mut r = rng(5);
+        for _ in 0..300 {
+            let frames = 1 + (r() * 6.0) as usize;
+            let mut t: Trellis<Toy> = Trellis::default();
+            for k in 0..frames {
+                let n = 1 + (r() * 3.0) as usize;
+                let prev = t.last().len();
+                t.push(
+                    (0..n)
+                        .map(|_| Toy {
+                            parent: (k > 0 && r() < 0.9).then(|| (r() * prev as f64) as usize),
+                            score: 0.0,
+                        })
+                        .collect(),
+                );
+            }
+            let last = frames - 1;
+            let paths: Vec<Vec<usize>> = (0..t.last().len()).map(|i| t.path_to(last, i, 0)).collect();
+            let brute = (0..frames)
+                .rev()
+                .find(|&f| paths.iter().all(|p| p[f] == paths[0][f]))
+                .map(|f| (f, paths[0][f]));
+            assert_eq!(t.coalesced(), brute);
+            let f = (r() * frames as f64) as usize;
+            let node = t.best_path_from(f)[0];
+            let mut pruned = t.clone();
+            pruned.keep_descendants_of(f, node);
+            let kept: Vec<usize> = (0..paths.len()).filter(|&i| paths[i][f] == node).collect();
+            assert!(kept.contains(&0), "the best node descends from the best path");
+            assert_eq!(pruned.last().len(), kept.len());
+            assert_eq!(pruned.coalesced().map(|c| c.0 >= f), Some(true));
+            let mut dropped = t.clone();
+            dropped.drop_before(f);
+            assert_eq!((dropped.first(), dropped.len()), (f, frames));
+            assert_eq!(dropped.best_path_from(f), t.best_path_from(f));
+            assert!(dropped.frame(f.wrapping_sub(1)).is_empty());
+            assert_eq!(dropped.committed_frame(0), Some(last));
+        }
     }
 }
