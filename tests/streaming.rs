@@ -107,3 +107,45 @@ fn track_streams_the_same_files_as_the_whole_sequence_writer() {
     assert_eq!(read("pose.csv"), pose_csv(&run.best, &run.subject));
     assert_eq!(read("subject.xml"), run.subject.xml);
 }
+
+/// `DetectionStream` gives the frames `Observations::load` gives — rows in frame order
+/// (streamed) or not (read whole), with blank lines and non-finite values — counts every
+/// non-finite detection though it keeps only the first hundred texts, and refuses a bad line
+/// at `open`, naming it.
+#[test]
+fn the_detection_stream_reads_what_the_whole_reader_reads() {
+    use trellis_model::{DetectionStream, Observations};
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("detections.csv");
+    let mut rows = vec!["frame,camera,x,y".to_string()];
+    for f in 0..30 {
+        for c in 0..3 {
+            for d in 0..(f + c) % 4 {
+                rows.push(format!("{f},{c},{}.25,{}", 10 * d + c, f));
+            }
+        }
+        if f % 7 == 0 {
+            rows.push(String::new());
+        }
+    }
+    for i in 0..150 {
+        rows.push(format!("29,1,NaN,{i}"));
+    }
+    let mut shuffled = rows.clone();
+    shuffled[1..].reverse();
+    for (what, lines, frames) in [("ordered", &rows, 30), ("reversed", &shuffled, 30), ("longer", &rows, 33)] {
+        std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+        let (whole, w) = Observations::load(&path, frames, 3).unwrap();
+        let stream = DetectionStream::open(&path, frames, 3).unwrap();
+        assert_eq!(stream.warned, w.len(), "{what}");
+        assert_eq!(stream.warnings.len(), 101, "{what}: a hundred texts and a count");
+        let streamed: Vec<_> = stream.map(|f| f.unwrap()).collect();
+        // (NaN is not equal to itself: compared as printed.)
+        assert_eq!(format!("{streamed:?}"), format!("{:?}", whole.frames), "{what}");
+    }
+    let mut bad = rows.clone();
+    bad.push("12,1,3.0".into());
+    std::fs::write(&path, bad.join("\n")).unwrap();
+    let e = DetectionStream::open(&path, 30, 3).err().expect("a missing field").to_string();
+    assert!(e.contains(&format!("detections.csv:{}:", bad.len())), "{e}");
+}
