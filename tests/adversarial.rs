@@ -312,3 +312,25 @@ fn a_closed_pipe_on_stdout_is_not_a_panic() {
         );
     }
 }
+
+/// Every C3D file that crashed the reader while fuzzing (`fuzz/regressions/c3d/`) is a clean
+/// error through `trellis stats`: exit code 2, one line naming the file, no panic.
+#[test]
+fn c3d_files_that_crashed_the_reader_are_clean_errors() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/c3d");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for f in std::fs::read_dir(&dir).unwrap() {
+        let from = f.unwrap().path();
+        // `stats` reads a file as C3D by its extension.
+        let path = tmp.path().join(format!("{n}.c3d"));
+        std::fs::copy(&from, &path).unwrap();
+        let o = trellis(&["stats", path.to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {stderr}", from.display());
+        assert!(!stderr.contains("panicked"), "{}: {stderr}", from.display());
+        assert!(stderr.contains("not a readable C3D file"), "{stderr}");
+        n += 1;
+    }
+    assert!(n > 0);
+}

@@ -13,8 +13,15 @@ pub struct Recording {
 
 /// Reads a C3D file's 3D points (units from POINT:UNITS; invalid points become NaN).
 pub fn read_c3d(path: &Path) -> Result<Recording> {
-    let c3d = c3dio::C3d::load_path(path.to_path_buf())
-        .map_err(|e| Error::Model(format!("{}: not a readable C3D file: {e:?}", path.display())))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_c3d(path, &bytes)
+}
+
+/// [`read_c3d`] from the file's bytes (`path` names it in errors).
+pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<Recording> {
+    let bad = |why: String| Error::Model(format!("{}: not a readable C3D file: {why}", path.display()));
+    let c3d = c3d_from_bytes(bytes).ok_or_else(|| bad("malformed header or parameter blocks".into()))?;
+    let c3d = c3d.map_err(|e| bad(format!("{e:?}")))?;
     let p = &c3d.points;
     let units: String = p.units.iter().collect();
     let scale = match units.trim() {
@@ -52,6 +59,17 @@ pub fn read_c3d(path: &Path) -> Result<Recording> {
         markers,
         fps: p.frame_rate as f64,
     })
+}
+
+/// `c3dio`'s reader, which panics on some malformed files (block numbers of 0, blocks out of
+/// order: found by fuzzing, `fuzz/regressions/c3d/`): its panic is caught (quietly) and
+/// becomes `None`, so a bad file is an error like any other.
+fn c3d_from_bytes(bytes: &[u8]) -> Option<std::result::Result<c3dio::C3d, c3dio::C3dParseError>> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let read = std::panic::catch_unwind(|| c3dio::C3d::from_bytes(bytes));
+    std::panic::set_hook(hook);
+    read.ok()
 }
 
 /// Reads a simulated sequence's `truth/markers.csv` and its frame rate.
