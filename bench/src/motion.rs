@@ -21,7 +21,7 @@ pub fn read_c3d(path: &Path) -> Result<Recording> {
 pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<Recording> {
     let bad = |why: String| Error::Model(format!("{}: not a readable C3D file: {why}", path.display()));
     let c3d = c3d_from_bytes(bytes).ok_or_else(|| bad("malformed header or parameter blocks".into()))?;
-    let c3d = c3d.map_err(|e| bad(format!("{e:?}")))?;
+    let c3d = c3d.map_err(bad)?;
     let p = &c3d.points;
     let units: String = p.units.iter().collect();
     let scale = match units.trim() {
@@ -64,10 +64,10 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<Recording> {
 /// `c3dio`'s reader, which panics on some malformed files (block numbers of 0, blocks out of
 /// order: found by fuzzing, `fuzz/regressions/c3d/`): its panic is caught (quietly) and
 /// becomes `None`, so a bad file is an error like any other.
-fn c3d_from_bytes(bytes: &[u8]) -> Option<std::result::Result<c3dio::C3d, c3dio::C3dParseError>> {
+fn c3d_from_bytes(bytes: &[u8]) -> Option<std::result::Result<c3dio::C3d, String>> {
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    let read = std::panic::catch_unwind(|| c3dio::C3d::from_bytes(bytes));
+    let read = std::panic::catch_unwind(|| c3dio::C3d::from_bytes(bytes).map_err(|e| format!("{e:?}")));
     std::panic::set_hook(hook);
     read.ok()
 }
