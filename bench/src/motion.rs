@@ -20,6 +20,7 @@ pub fn read_c3d(path: &Path) -> Result<Recording> {
 /// [`read_c3d`] from the file's bytes (`path` names it in errors).
 pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<Recording> {
     let bad = |why: String| Error::Model(format!("{}: not a readable C3D file: {why}", path.display()));
+    claimed_size_fits(bytes).map_err(bad)?;
     let c3d = c3d_from_bytes(bytes).ok_or_else(|| bad("malformed header or parameter blocks".into()))?;
     let c3d = c3d.map_err(bad)?;
     let p = &c3d.points;
@@ -59,6 +60,47 @@ pub fn parse_c3d(path: &Path, bytes: &[u8]) -> Result<Recording> {
         markers,
         fps: p.frame_rate as f64,
     })
+}
+
+/// Checks that the frames and points the C3D header claims fit in the file before `c3dio`
+/// allocates room for them (a 2 KB file claiming 65,535 frames of 65,535 points made it ask for
+/// tens of GB, found by fuzzing): every frame takes at least 8 bytes per point and 2 per
+/// analog sample (the integer format).
+fn claimed_size_fits(bytes: &[u8]) -> std::result::Result<(), String> {
+    if bytes.len() < 512 {
+        return Err("shorter than its 512-byte header".into());
+    }
+    let param = bytes[0] as usize;
+    let Some(proc_type) = param.checked_sub(1).and_then(|b| bytes.get(512 * b + 3)) else {
+        return Err(format!("parameter block {param} is not in the file"));
+    };
+    // 84 Intel and 85 DEC store integers little-endian, 86 MIPS big-endian.
+    let u16_at = |i: usize| {
+        let b = [bytes[i], bytes[i + 1]];
+        if *proc_type == 86 {
+            u16::from_be_bytes(b)
+        } else {
+            u16::from_le_bytes(b)
+        }
+    };
+    let (points, analog) = (u16_at(2) as usize, u16_at(4) as usize);
+    let (first, last, data) = (u16_at(6), u16_at(8), u16_at(16) as usize);
+    if last < first {
+        return Err(format!("last frame {last} before first frame {first}"));
+    }
+    if data <= param {
+        return Err(format!("data block {data} not after the parameter block {param}"));
+    }
+    let frames = (last - first) as usize + 1;
+    let needed = 512 * (data - 1) + frames * (8 * points + 2 * analog);
+    if needed > bytes.len() {
+        return Err(format!(
+            "the header claims {frames} frames of {points} points and {analog} analog samples, \
+             more than the file's {} bytes hold",
+            bytes.len()
+        ));
+    }
+    Ok(())
 }
 
 /// `c3dio`'s reader, which panics on some malformed files (block numbers of 0, blocks out of
