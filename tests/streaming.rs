@@ -133,7 +133,11 @@ fn the_detection_stream_reads_what_the_whole_reader_reads() {
     }
     let mut shuffled = rows.clone();
     shuffled[1..].reverse();
-    for (what, lines, frames) in [("ordered", &rows, 30), ("reversed", &shuffled, 30), ("longer", &rows, 33)] {
+    for (what, lines, frames) in [
+        ("ordered", &rows, 30),
+        ("reversed", &shuffled, 30),
+        ("longer", &rows, 33),
+    ] {
         std::fs::write(&path, lines.join("\n") + "\n").unwrap();
         let (whole, w) = Observations::load(&path, frames, 3).unwrap();
         let stream = DetectionStream::open(&path, frames, 3).unwrap();
@@ -146,6 +150,9 @@ fn the_detection_stream_reads_what_the_whole_reader_reads() {
     let mut bad = rows.clone();
     bad.push("12,1,3.0".into());
     std::fs::write(&path, bad.join("\n")).unwrap();
-    let e = DetectionStream::open(&path, 30, 3).err().expect("a missing field").to_string();
+    let e = DetectionStream::open(&path, 30, 3)
+        .err()
+        .expect("a missing field")
+        .to_string();
     assert!(e.contains(&format!("detections.csv:{}:", bad.len())), "{e}");
 }
