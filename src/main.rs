@@ -95,6 +95,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // The work failed because an interrupt removed its folder: the handler exits.
+        Err(_) if trellis_model::sequence::interrupted() => loop {
+            std::thread::sleep(std::time::Duration::from_secs(1));
+        },
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

@@ -190,6 +190,12 @@ pub fn remove_staged() -> usize {
     n
 }
 
+/// Whether [`remove_staged`] has been called (an interrupt is being handled: work that fails
+/// now fails because its folder was removed, and should leave the exit to the handler).
+pub fn interrupted() -> bool {
+    registry().interrupted
+}
+
 /// An output folder under construction beside its target (`.NAME.partial-PID`): renamed
 /// into place by [`StagedDir::commit`], removed if dropped before or by [`remove_staged`],
 /// so a failure or an interrupt leaves no output folder (and an earlier one intact).
