@@ -4,15 +4,16 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use trellis_model::result::{check_result_dir, write_results, Measured, Summary};
+use trellis_model::result::{check_result_dir, Summary};
+use trellis_model::result_stream::ResultStream;
 use trellis_model::ObservedSequence;
 use trellis_model::Sequence;
-use trellis_model::Staging;
+use trellis_model::{StagedDir, Staging};
 use trellis_sim::render::write_camera_image;
 use trellis_sim::simulate::simulate_with_images;
 use trellis_sim::{simulate as run_simulation, Overrides, Scene};
 use trellis_tracker::labeller3d::Labeller3dConfig;
-use trellis_tracker::run::{track_sequence, track_sequence_3d, TrackRun};
+use trellis_tracker::run::{track_sequence, track_stream, track_stream_3d, TrackRun, WINDOW_S};
 use trellis_tracker::{TrackerConfig, TrackerKind};
 
 #[derive(Args)]
@@ -370,40 +371,37 @@ pub fn run_tracker(seq: ObservedSequence, cfg: TrackerConfig, show_progress: boo
     run
 }
 
-/// [`run_tracker`] for the 3D-first labeller.
-fn run_labeller_3d(seq: ObservedSequence, cfg: Labeller3dConfig) -> TrackRun {
-    let pb = progress_bar(seq.meta.frames, "labelling");
-    let run = track_sequence_3d(seq, cfg, &|| pb.inc(1));
-    pb.finish_and_clear();
-    for w in run.warnings.iter().take(5) {
-        eprintln!("warning: {w}");
-    }
-    run
-}
-
 /// Tracks the sequence in `args.seqdir` with the tracker `args` choose (and the rig and
 /// subject they may override) and writes the result folder `args.out`.
 fn track_to(args: &TrackArgs) -> Result<Summary> {
     args.validate()?;
     let (seqdir, out) = (&args.seqdir, &args.out);
-    let mut seq = ObservedSequence::load(seqdir)?;
+    // The detections are read, and the results written, frame by frame.
+    let (mut seq, detections) = ObservedSequence::open(seqdir)?;
     if let Some(rig) = &args.rig {
         seq = seq.with_rig(rig).context("--rig")?;
     }
     if let Some(subject) = &args.subject {
         seq = seq.with_subject(subject).context("--subject")?;
     }
-    let (rig, observations) = (seq.rig.clone(), seq.observations.clone());
+    let fps = seq.meta.fps;
+    let staging = StagedDir::new(out, "summary.json", "a tracking result folder")?;
+    let writing = || format!("writing {}", out.display());
+    let mut stream = ResultStream::create(staging.path(), &seq.subject, args.fill_gaps).with_context(writing)?;
+    let pb = progress_bar(seq.meta.frames, "tracking");
     let run = match args.tracker {
-        TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
-        _ => run_tracker(seq, args.config(), true),
-    };
-    let measured = Measured {
-        rig: &rig,
-        observations: &observations,
-        fill_gaps: args.fill_gaps,
-    };
-    write_results(out, &run.best, Some(&run.online), &run.subject, &run.summary, measured)?;
+        TrackerKind::ThreeD => track_stream_3d(seq, detections, args.config_3d(), &mut stream, &|| pb.inc(1)),
+        _ => track_stream(seq, detections, args.config(), WINDOW_S, &mut stream, &|| pb.inc(1)),
+    }
+    .with_context(writing)?;
+    pb.finish_and_clear();
+    for w in run.warnings.iter().take(5) {
+        eprintln!("warning: {w}");
+    }
+    stream
+        .finish(&run.subject, fps, &run.summary)
+        .and_then(|()| staging.commit())
+        .with_context(writing)?;
     Ok(run.summary)
 }
 
@@ -539,7 +537,9 @@ pub struct BenchArgs {
     #[arg(long)]
     pub shard: Option<String>,
     /// Output folder: runs.csv, summary.md, summary.json and the figures; built beside it and
-    /// renamed into place (an earlier bench output there is replaced).
+    /// renamed into place (an earlier bench output there is replaced). Finished runs are
+    /// recorded in OUT.resume.csv until then, so the same command after an interrupt
+    /// skips them.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
     #[command(flatten)]
@@ -648,7 +648,8 @@ fn parse_shard(s: &str) -> Result<(usize, usize)> {
 pub fn bench(args: &BenchArgs) -> Result<bool> {
     use trellis_bench::suite::Suite;
     use trellis_bench::sweep::{
-        merge_runs, parse_seeds, run_jobs, shard, summary_markdown, write_outputs, OutputDir, SweepSpec, TrackerKind,
+        merge_runs, parse_seeds, run_jobs_journaled, shard, summary_markdown, write_outputs, Journal, OutputDir,
+        SweepSpec, TrackerKind,
     };
     if let Some(BenchCommand::Merge { dirs, out, check }) = &args.merge {
         check.validate()?;
@@ -723,12 +724,22 @@ pub fn bench(args: &BenchArgs) -> Result<bool> {
     let staging = OutputDir::new(&args.out)?;
     let work = staging.path().join(".work");
     let keep = args.keep.then(|| staging.path().join("runs"));
-    let runs = run_jobs(&jobs, &work, keep.as_deref(), &|| pb.inc(1));
+    // Runs finished by an interrupted attempt with the same --out are not done again.
+    let journal = Journal::open(&args.out)?;
+    if journal.resumed() > 0 {
+        eprintln!(
+            "resuming: {} runs done before, from {}",
+            journal.resumed(),
+            journal.path().display()
+        );
+    }
+    let runs = run_jobs_journaled(&jobs, &work, keep.as_deref(), Some(&journal), &|| pb.inc(1));
     let _ = std::fs::remove_dir_all(&work);
     let runs = runs?;
     pb.finish_and_clear();
     let cells = write_outputs(staging.path(), &runs)?;
     staging.commit()?;
+    journal.finish();
     print!("{}", summary_markdown(&cells));
     warn_if_no_font();
     println!("wrote {} runs to {}", runs.len(), args.out.display());

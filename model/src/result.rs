@@ -180,51 +180,62 @@ pub fn c3d_points(
         .zip(markers)
         .enumerate()
         .map(|(f, (r, ms))| {
-            let Some(ms) = ms else {
-                return vec![C3dPoint::GAP; n];
+            let dets = frames.get(f).map_or(&[][..], |fr| &fr.cameras[..]);
+            c3d_frame(r, ms.as_deref(), n, measured.rig, dets, measured.fill_gaps)
+        })
+        .collect()
+}
+
+/// One frame of [`c3d_points`]: `r`'s labels of the frame's detections `dets` (per camera of
+/// `rig`), `ms` the solved markers (`None`: all gaps).
+pub fn c3d_frame(
+    r: &FrameResult,
+    ms: Option<&[nalgebra::Point3<f64>]>,
+    n: usize,
+    rig: &Rig,
+    dets: &[Vec<nalgebra::Point2<f64>>],
+    fill_gaps: bool,
+) -> Vec<C3dPoint> {
+    let Some(ms) = ms else {
+        return vec![C3dPoint::GAP; n];
+    };
+    let mut sq = vec![0.0f64; n];
+    let mut count = vec![0usize; n];
+    let mut cams = vec![0u8; n];
+    for (c, labels) in r.labels.iter().enumerate() {
+        let (Some(cam), Some(dets)) = (rig.cameras.get(c), dets.get(c)) else {
+            continue;
+        };
+        for (d, l) in labels.iter().enumerate() {
+            let (Some(m), Some(uv)) = (l, dets.get(d)) else {
+                continue;
             };
-            let mut sq = vec![0.0f64; n];
-            let mut count = vec![0usize; n];
-            let mut cams = vec![0u8; n];
-            for (c, labels) in r.labels.iter().enumerate() {
-                let (Some(cam), Some(dets)) = (
-                    measured.rig.cameras.get(c),
-                    frames.get(f).and_then(|fr| fr.cameras.get(c)),
-                ) else {
-                    continue;
-                };
-                for (d, l) in labels.iter().enumerate() {
-                    let (Some(m), Some(uv)) = (l, dets.get(d)) else {
-                        continue;
-                    };
-                    if *m >= n || !(uv.x.is_finite() && uv.y.is_finite()) {
-                        continue;
-                    }
-                    let dist = (ms[*m] - cam.centre()).cross(&cam.ray(uv)).norm();
-                    sq[*m] += dist * dist;
-                    count[*m] += 1;
-                    if c < 7 {
-                        cams[*m] |= 1 << c;
-                    }
-                }
+            if *m >= n || !(uv.x.is_finite() && uv.y.is_finite()) {
+                continue;
             }
-            (0..n)
-                .map(|m| {
-                    let mm = [ms[m].x * 1000.0, ms[m].y * 1000.0, ms[m].z * 1000.0];
-                    let residual_mm = if count[m] > 0 {
-                        Some((sq[m] / count[m] as f64).sqrt() * 1000.0)
-                    } else if measured.fill_gaps {
-                        Some(0.0)
-                    } else {
-                        None
-                    };
-                    C3dPoint {
-                        mm,
-                        residual_mm,
-                        cameras: cams[m],
-                    }
-                })
-                .collect()
+            let dist = (ms[*m] - cam.centre()).cross(&cam.ray(uv)).norm();
+            sq[*m] += dist * dist;
+            count[*m] += 1;
+            if c < 7 {
+                cams[*m] |= 1 << c;
+            }
+        }
+    }
+    (0..n)
+        .map(|m| {
+            let mm = [ms[m].x * 1000.0, ms[m].y * 1000.0, ms[m].z * 1000.0];
+            let residual_mm = if count[m] > 0 {
+                Some((sq[m] / count[m] as f64).sqrt() * 1000.0)
+            } else if fill_gaps {
+                Some(0.0)
+            } else {
+                None
+            };
+            C3dPoint {
+                mm,
+                residual_mm,
+                cameras: cams[m],
+            }
         })
         .collect()
 }
@@ -292,34 +303,9 @@ pub fn write_results(
     measured: Measured,
 ) -> Result<()> {
     check_result_dir(dir)?;
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "result".into());
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| Error::io(dir, e))?;
-    let written = write_result_files(&tmp, results, online, subject, summary, measured).and_then(|()| {
-        let io = |e| Error::io(dir, e);
-        if dir.exists() {
-            let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-            std::fs::rename(dir, &old).map_err(io)?;
-            std::fs::rename(&tmp, dir).map_err(io)?;
-            let _ = std::fs::remove_dir_all(&old);
-            Ok(())
-        } else {
-            std::fs::rename(&tmp, dir).map_err(io)
-        }
-    });
-    if written.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
-    written
+    let staging = crate::StagedDir::new(dir, "summary.json", "a Trellis result folder")?;
+    write_result_files(staging.path(), results, online, subject, summary, measured)?;
+    staging.commit()
 }
 
 fn write_result_files(

@@ -19,6 +19,9 @@ use crate::config::ShapeConfig;
 use crate::solver::Observation;
 use trellis_model::{Rig, Subject};
 
+/// Fits of the whole shape made while tracking (at `first_fit_samples`, twice and four times).
+const FITS: usize = 3;
+
 /// The shape estimate and the labelled frames it is fitted to.
 pub(crate) struct ShapeFit {
     cfg: ShapeConfig,
@@ -97,6 +100,11 @@ impl ShapeFit {
         }
     }
 
+    /// Whether the shape will not change again (off, or every fit made).
+    pub(super) fn settled(&self) -> bool {
+        !self.cfg.enabled || self.fits >= FITS
+    }
+
     /// Whether the start-up scale should still be fitted.
     pub(crate) fn wants_startup(&self) -> bool {
         self.cfg.enabled && self.cfg.startup_scale && !self.started
@@ -150,7 +158,7 @@ impl ShapeFit {
         obs: Vec<Observation>,
         detections: usize,
     ) -> Option<(Option<Subject>, f64)> {
-        if !self.cfg.enabled || self.fits >= 3 {
+        if !self.cfg.enabled || self.fits >= FITS {
             return None;
         }
         if self.last.is_some_and(|l| k < l + self.every) {
