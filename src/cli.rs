@@ -235,7 +235,7 @@ pub struct TrackArgs {
     /// fair single-hypothesis baseline), `3d` (the 3D-first labeller: uses --noise only),
     /// `sht-paper` (I = J = 1 without the multi-hypothesis mechanisms), or
     /// `mht-no-<mechanism>` (an ablation: shape-fit, wide-reassociation, limb-reacquisition,
-    /// limb-refresh, reinitialise, other-facing, smoothing, visibility-solve, prior,
+    /// limb-refresh, reinitialise, periodic-birth, other-facing, smoothing, visibility-solve, prior,
     /// prediction-covariance).
     #[arg(long, default_value = "mht", value_parser = parse_tracker)]
     pub tracker: TrackerKind,

@@ -90,6 +90,9 @@ impl TrackerConfig {
         self.recovery.wide_reassociation = several_associations;
         self.recovery.limb_reacquisition = several_associations;
         self.recovery.other_facing_slot = several_states;
+        // With one state a periodic fresh start would replace the path on one frame's
+        // evidence; the trellis is what weighs it.
+        self.recovery.birth_every_s = if several_states { 1.0 } else { f64::INFINITY };
         self.smoothing = several_states;
     }
 }
@@ -120,8 +123,13 @@ pub struct RecoveryConfig {
     /// symmetric marker set almost as well) is not crowded out before the motion decides. It
     /// takes a slot from the kept ones: at I = 1 it would replace the leader.
     pub other_facing_slot: bool,
-    /// What a fresh start after a loss pays against the best path (nats).
+    /// What a fresh start pays against the best path (nats).
     pub birth_cost: f64,
+    /// While tracking, a fresh start also competes every this many seconds (∞: only after a
+    /// loss), so that a wrong but complete reading — facing backwards, limbs swapped, the
+    /// wrong depth — which explains as many detections as the right one and so never counts
+    /// as lost, is replaced once a fresh start explains the data better.
+    pub birth_every_s: f64,
     /// What a refreshed candidate pays against its parent's path (nats).
     pub refresh_cost: f64,
     /// −log of the probability that a limb leaves the Gaussian motion model in a frame: what a
@@ -159,6 +167,7 @@ impl Default for RecoveryConfig {
             reinitialise: true,
             other_facing_slot: true,
             birth_cost: 20.0,
+            birth_every_s: 1.0,
             refresh_cost: 10.0,
             limb_jump_cost: 10.0,
             other_facing_margin: 100.0,

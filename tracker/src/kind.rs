@@ -29,6 +29,8 @@ pub enum Mechanism {
     LimbRefresh,
     /// Fresh starts after a loss.
     Reinitialise,
+    /// Fresh starts competing every second while tracking.
+    PeriodicBirth,
     /// The slot kept for the best hypothesis facing the other way.
     OtherFacing,
     /// Two-sided relabelling of the chosen path.
@@ -43,12 +45,13 @@ pub enum Mechanism {
 
 impl Mechanism {
     /// Every mechanism, in the order the ablation table lists them.
-    pub const ALL: [Mechanism; 10] = [
+    pub const ALL: [Mechanism; 11] = [
         Mechanism::ShapeFit,
         Mechanism::WideReassociation,
         Mechanism::LimbReacquisition,
         Mechanism::LimbRefresh,
         Mechanism::Reinitialise,
+        Mechanism::PeriodicBirth,
         Mechanism::OtherFacing,
         Mechanism::Smoothing,
         Mechanism::VisibilitySolve,
@@ -64,6 +67,7 @@ impl Mechanism {
             Mechanism::LimbReacquisition => "mht-no-limb-reacquisition",
             Mechanism::LimbRefresh => "mht-no-limb-refresh",
             Mechanism::Reinitialise => "mht-no-reinitialise",
+            Mechanism::PeriodicBirth => "mht-no-periodic-birth",
             Mechanism::OtherFacing => "mht-no-other-facing",
             Mechanism::Smoothing => "mht-no-smoothing",
             Mechanism::VisibilitySolve => "mht-no-visibility-solve",
@@ -80,6 +84,7 @@ impl Mechanism {
             Mechanism::LimbReacquisition => cfg.recovery.limb_reacquisition = false,
             Mechanism::LimbRefresh => cfg.recovery.limb_refresh = false,
             Mechanism::Reinitialise => cfg.recovery.reinitialise = false,
+            Mechanism::PeriodicBirth => cfg.recovery.birth_every_s = f64::INFINITY,
             Mechanism::OtherFacing => cfg.recovery.other_facing_slot = false,
             Mechanism::Smoothing => cfg.smoothing = false,
             Mechanism::VisibilitySolve => cfg.visibility_solve = false,

@@ -495,13 +495,21 @@ impl Tracker {
             }
             self.monitor.refreshed();
         }
-        if !tracking || (rec.reinitialise && self.monitor.lost()) {
+        let lost = rec.reinitialise && self.monitor.lost();
+        if !tracking || lost || (rec.reinitialise && self.monitor.wants_birth()) {
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
-            // A fresh start competes on this frame's evidence, with a small birth cost.
+            // A fresh start competes on this frame's evidence, with a small birth cost: after a
+            // loss, and every `birth_every_s` while tracking (a wrong but complete reading
+            // never counts as lost), when only the trellis tells whether it is better.
             let base = if tracking { base - rec.birth_cost } else { base };
             let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
             cands.extend(ctx.initialise(&frame, base, parent, recent));
-            self.monitor.restarted();
+            if !tracking || lost {
+                self.monitor.restarted();
+            } else {
+                // The loss counters run on: a periodic start does not mean the path explains.
+                self.monitor.born();
+            }
         }
         let other_facing = rec.other_facing_slot.then_some(rec.other_facing_margin);
         let nodes = select::select(&ctx.subject, cands, ctx.cfg.states.max(1), other_facing);

@@ -29,8 +29,11 @@ pub(super) struct Monitor {
     refreshes: usize,
     /// Per limb, the consecutive frames the best path left it suspect.
     suspect: Vec<usize>,
+    /// Frames since the last fresh start.
+    since_start: usize,
     lost_frames: usize,
     partial_frames: usize,
+    birth_frames: usize,
     max_refreshes: usize,
 }
 
@@ -42,8 +45,14 @@ impl Monitor {
             partial: 0,
             refreshes: 0,
             suspect: Vec::new(),
+            since_start: 0,
             lost_frames: RecoveryConfig::frames(cfg.lost_s, fps),
             partial_frames: RecoveryConfig::frames(cfg.partial_s, fps),
+            birth_frames: if cfg.birth_every_s.is_finite() {
+                RecoveryConfig::frames(cfg.birth_every_s, fps)
+            } else {
+                usize::MAX
+            },
             max_refreshes: cfg.max_refreshes,
         }
     }
@@ -51,6 +60,7 @@ impl Monitor {
     /// Counts a frame in which the best path assigned `assigned` of `total` detections, with
     /// `expected_fa` false alarms expected over all cameras.
     pub(super) fn explained(&mut self, total: usize, assigned: usize, expected_fa: f64) {
+        self.since_start = self.since_start.saturating_add(1);
         let poor = total as f64 > POOR_FA_FACTOR * expected_fa + POOR_MIN_EXTRA
             && (assigned as f64) < POOR_FRACTION * total as f64;
         self.poor = if poor { self.poor + 1 } else { 0 };
@@ -102,6 +112,17 @@ impl Monitor {
     pub(super) fn restarted(&mut self) {
         self.poor = 0;
         self.refreshes = 0;
+        self.since_start = 0;
+    }
+
+    /// A periodic fresh start was made (the loss counters run on).
+    pub(super) fn born(&mut self) {
+        self.since_start = 0;
+    }
+
+    /// Whether a periodic fresh start is due ([`RecoveryConfig::birth_every_s`]).
+    pub(super) fn wants_birth(&self) -> bool {
+        self.since_start >= self.birth_frames
     }
 
     /// Whether limb `l` was suspect on the previous frame's best path.
@@ -167,6 +188,39 @@ mod tests {
         // A frame explained again (3 unexplained < 4) ends the spell of refreshes.
         m.explained(30, 27, fa);
         assert!(!m.lost() && !m.wants_refresh());
+    }
+
+    /// A periodic fresh start falls due every `birth_every_s` (25 frames at 25 fps, 13 at
+    /// 12.5), counted from the last start of either kind; it leaves the loss counters running,
+    /// a start after a loss resets them; ∞ never falls due.
+    #[test]
+    fn periodic_births_fall_due_each_second_and_leave_the_loss_counters() {
+        let cfg = RecoveryConfig::default();
+        for (fps, due) in [(25.0, 25), (12.5, 13)] {
+            let mut m = Monitor::new(&cfg, fps);
+            for k in 1..=due {
+                assert!(!m.wants_birth(), "{fps} fps: due after {k} frames?");
+                m.explained(30, 30, 2.0);
+            }
+            assert!(m.wants_birth(), "{fps} fps: not due after {due} frames");
+            m.born();
+            assert!(!m.wants_birth());
+        }
+        let mut m = Monitor::new(&cfg, 25.0);
+        m.explained(30, 8, 2.0);
+        m.explained(30, 8, 2.0);
+        m.born();
+        m.explained(30, 8, 2.0);
+        assert!(m.lost(), "a periodic start reset the loss counter");
+        m.restarted();
+        assert!(!m.lost());
+        let never = RecoveryConfig {
+            birth_every_s: f64::INFINITY,
+            ..cfg
+        };
+        let mut m = Monitor::new(&never, 25.0);
+        (0..10_000).for_each(|_| m.explained(30, 30, 2.0));
+        assert!(!m.wants_birth());
     }
 
     /// Suspect counters run per limb and reset when the limb is fine or the pose is gone.
