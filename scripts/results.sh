@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Regenerates the README's results table: scenes/paper.toml, MHT (default I, J) against the
-# single-hypothesis tracker (I = J = 1), one row per seed, then the MHT's pooled detection
-# accuracy over all of them (`trellis dev quick-eval`). Prints Markdown.
+# fair single-hypothesis tracker (`--tracker sht`: I = J = 1, every other mechanism on), one
+# row per seed, then the MHT's pooled detection accuracy over all of them (`trellis dev
+# quick-eval`). Prints Markdown.
 #
 #   scripts/results.sh [SEED...]        (default: seeds 1 2 3 4 5)
 #
@@ -21,7 +22,7 @@ seqs=()
 for seed in "${seeds[@]}"; do
   "$B" simulate --scene scenes/paper.toml --out "$OUT/seq$seed" --seed "$seed" >/dev/null
   "$B" track "$OUT/seq$seed" --out "$OUT/mht$seed" >/dev/null
-  "$B" track "$OUT/seq$seed" --out "$OUT/sht$seed" --states 1 --hypotheses 1 >/dev/null
+  "$B" track "$OUT/seq$seed" --out "$OUT/sht$seed" --tracker sht >/dev/null
   m=$("$B" score "$OUT/mht$seed" --truth "$OUT/seq$seed" --json)
   s=$("$B" score "$OUT/sht$seed" --truth "$OUT/seq$seed" --json)
   python3 - "$seed" "$m" "$s" <<'PY'
