@@ -1,39 +1,8 @@
 //! `trellis simulate --motion FILE.c3d` (C3D playback of the real Dance1 capture) end to end:
 //! the sequence's marker set is the file's, both trackers run on it and score against the
 //! file's own labels, and a duration the file cannot fill exits 2 leaving nothing behind.
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn trellis(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(args)
-        .output()
-        .expect("the trellis binary runs")
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
-fn repo(p: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(p)
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn accuracy(res: &Path, seq: &Path) -> f64 {
-    let o = trellis(&[
-        "score",
-        res.to_str().unwrap(),
-        "--truth",
-        seq.to_str().unwrap(),
-        "--json",
-    ]);
-    ok(&o);
-    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    json["detection_accuracy"].as_f64().unwrap()
-}
+mod common;
+use common::{accuracy, ok, repo, trellis};
 
 #[test]
 fn dance1_plays_and_both_trackers_label_it() {

@@ -3,22 +3,12 @@
 //! very same observations, which track to the very same result; the rig given as a
 //! Pose2Sim calibration TOML tracks as well as the original; bad input is exit code 2 with
 //! the file and line named and nothing written.
+mod common;
+use common::{accuracy, ok, simulate_paper, trellis};
 use nalgebra::{Point3, Rotation3};
 use std::fmt::Write as _;
 use std::path::Path;
-use std::process::{Command, Output};
 use trellis_model::Rig;
-
-fn trellis(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(args)
-        .output()
-        .expect("the trellis binary runs")
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
 
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
@@ -77,36 +67,12 @@ fn same_projections(a: &Rig, b: &Rig, tol: f64) {
     }
 }
 
-fn accuracy(res: &Path, truth: &Path) -> f64 {
-    let o = trellis(&[
-        "score",
-        res.to_str().unwrap(),
-        "--truth",
-        truth.to_str().unwrap(),
-        "--json",
-    ]);
-    ok(&o);
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    v["detection_accuracy"].as_f64().unwrap()
-}
-
 #[test]
 fn imported_detections_are_the_simulated_ones_and_track_alike() {
     let tmp = tempfile::tempdir().unwrap();
     let p = |n: &str| tmp.path().join(n);
     let s = |n: &str| p(n).to_string_lossy().into_owned();
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
-    ok(&trellis(&[
-        "simulate",
-        "--scene",
-        scene.to_str().unwrap(),
-        "--out",
-        &s("seq"),
-        "--duration",
-        "3",
-        "--seed",
-        "4",
-    ]));
+    simulate_paper(&p("seq"), "3", "4");
     let obs = p("seq/observations");
     let rig = Rig::load(&obs.join("rig.toml")).unwrap();
     // The import CSV: frames in reverse order, every other row's camera by name.

@@ -1,18 +1,8 @@
 //! End-to-end tests of `trellis track --tracker 3d` (the 3D-first labeller) and `--tracker
 //! sht` on the simulator's sequences: the same result folder as the MHT's, scored alike.
+mod common;
+use common::{accuracy, ok, trellis};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn trellis(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(args)
-        .output()
-        .expect("the trellis binary runs")
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
 
 fn simulate(seq: &Path, cameras: &str, seconds: &str, extra: &[&str]) {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
@@ -35,19 +25,6 @@ fn simulate(seq: &Path, cameras: &str, seconds: &str, extra: &[&str]) {
 
 fn summary(res: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(res.join("summary.json")).unwrap()).unwrap()
-}
-
-fn accuracy(res: &Path, seq: &Path) -> f64 {
-    let o = trellis(&[
-        "score",
-        res.to_str().unwrap(),
-        "--truth",
-        seq.to_str().unwrap(),
-        "--json",
-    ]);
-    ok(&o);
-    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    json["detection_accuracy"].as_f64().unwrap()
 }
 
 /// Eight cameras: the 3D-first labeller writes the MHT's result folder (one label per

@@ -2,24 +2,15 @@
 //! (PyPI `c3d`) tells measured from filled exactly as labels.csv says, with the ray residual;
 //! `--fill-gaps` fills; pose.bvh (PyPI `bvh`, and the simulator's own BVH forward
 //! kinematics) reproduces MuJoCo's body positions of pose.csv.
+mod common;
+use common::{ok, simulate_paper, trellis};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use trellis_model::result::read_poses;
 use trellis_model::{Rig, Subject};
 
 /// The detections (camera, pixel) labelled with one marker in one frame.
 type Seen = Vec<(usize, nalgebra::Point2<f64>)>;
-
-fn trellis(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(args)
-        .output()
-        .expect("the trellis binary runs")
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
 
 fn python(script: &str, file: &Path) -> String {
     let o = Command::new("python3")
@@ -60,18 +51,7 @@ fn c3d_gaps_follow_the_labels_and_bvh_reproduces_the_bodies() {
     let tmp = tempfile::tempdir().unwrap();
     let p = |n: &str| tmp.path().join(n);
     let s = |n: &str| p(n).to_string_lossy().into_owned();
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/paper.toml");
-    ok(&trellis(&[
-        "simulate",
-        "--scene",
-        scene.to_str().unwrap(),
-        "--out",
-        &s("seq"),
-        "--duration",
-        "3",
-        "--seed",
-        "5",
-    ]));
+    simulate_paper(&p("seq"), "3", "5");
     ok(&trellis(&["track", &s("seq"), "--out", &s("res")]));
     ok(&trellis(&["track", &s("seq"), "--out", &s("filled"), "--fill-gaps"]));
     let res = p("res");

@@ -1,19 +1,10 @@
 //! End-to-end tests of `trellis track`, `trellis score` and `trellis dev`: the result folder,
 //! a C3D file a real reader (Python's `c3d`) opens, the score's JSON keys, bad input, and a
 //! developer tool that agrees with the score.
+mod common;
+use common::{ok, trellis};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn trellis(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_trellis"))
-        .args(args)
-        .output()
-        .expect("the trellis binary runs")
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
+use std::process::Command;
 
 fn scene() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))

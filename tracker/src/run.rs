@@ -47,7 +47,6 @@ pub fn track_sequence_with(
         observations,
         mut warnings,
     } = seq;
-    let (states, hypotheses) = (cfg.states, cfg.hypotheses);
     let mut tracker = Tracker::new(subject, rig, cfg, meta.fps);
     let mut online = Vec::with_capacity(meta.frames);
     let t = Instant::now();
@@ -61,26 +60,8 @@ pub fn track_sequence_with(
     inspect(&tracker);
     let best = tracker.best_path();
     online.extend(best.iter().skip(online.len()).cloned());
-    let stage = tracker.stage_times();
-    let n = meta.frames.max(1) as f64;
     warnings.extend(tracker.warnings());
-    let summary = Summary {
-        frames: meta.frames,
-        ms_per_frame: 1e3 * elapsed / n,
-        states,
-        hypotheses,
-        fps: meta.fps,
-        stage_ms_per_frame: [
-            ("association", stage.association),
-            ("visibility", stage.visibility),
-            ("solving", stage.solving),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
-        .collect(),
-        warnings: warnings.len(),
-        subject: tracker.subject_report(),
-    };
+    let summary = mht_summary(&tracker, meta.frames, meta.fps, elapsed, warnings.len());
     TrackRun {
         best,
         online,
@@ -112,28 +93,8 @@ pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress:
         progress();
     }
     let elapsed = t.elapsed().as_secs_f64();
-    let stage = labeller.stage_times();
-    let n = meta.frames.max(1) as f64;
     warnings.extend(labeller.warnings().iter().cloned());
-    let summary = Summary {
-        frames: meta.frames,
-        ms_per_frame: 1e3 * elapsed / n,
-        states: 0,
-        hypotheses: 0,
-        fps: meta.fps,
-        stage_ms_per_frame: [
-            ("reconstruction", stage.reconstruction),
-            ("labelling", stage.labelling),
-            ("solving", stage.solving),
-            ("boot", stage.boot),
-            ("reacquisition", stage.reacquisition),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
-        .collect(),
-        warnings: warnings.len(),
-        subject: labeller.subject_report(),
-    };
+    let summary = labeller_summary(&labeller, meta.frames, meta.fps, elapsed, warnings.len());
     TrackRun {
         online: best.clone(),
         best,
@@ -179,7 +140,7 @@ pub fn track_stream(
         ..
     } = seq;
     let warned_in = detections.warned;
-    let (states, hypotheses, lag) = (cfg.states, cfg.hypotheses, cfg.lag);
+    let lag = cfg.lag;
     let window = ((window_s * meta.fps).ceil() as usize).max(1);
     let mut tracker = Tracker::new(subject, rig.clone(), cfg, meta.fps).with_window(window);
     // The last decided frames, for the fixed-lag output's tail at the end.
@@ -217,26 +178,14 @@ pub fn track_stream(
             }
         }
     }
-    let stage = tracker.stage_times();
-    let n = meta.frames.max(1) as f64;
     warnings.extend(tracker.warnings());
-    let summary = Summary {
-        frames: meta.frames,
-        ms_per_frame: 1e3 * elapsed / n,
-        states,
-        hypotheses,
-        fps: meta.fps,
-        stage_ms_per_frame: [
-            ("association", stage.association),
-            ("visibility", stage.visibility),
-            ("solving", stage.solving),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
-        .collect(),
-        warnings: warned_in + tracker.warning_count(),
-        subject: tracker.subject_report(),
-    };
+    let summary = mht_summary(
+        &tracker,
+        meta.frames,
+        meta.fps,
+        elapsed,
+        warned_in + tracker.warning_count(),
+    );
     Ok(StreamRun {
         summary,
         subject: tracker.into_subject(),
@@ -298,16 +247,48 @@ pub fn track_stream_3d(
         progress();
     }
     let elapsed = t.elapsed().as_secs_f64();
-    let stage = labeller.stage_times();
-    let n = meta.frames.max(1) as f64;
     let input_warnings = labeller.warnings().len();
     warnings.extend(labeller.warnings().iter().cloned());
-    let summary = Summary {
-        frames: meta.frames,
+    let summary = labeller_summary(&labeller, meta.frames, meta.fps, elapsed, warned_in + input_warnings);
+    Ok(StreamRun {
+        summary,
+        subject: labeller.into_subject(),
+        warnings,
+    })
+}
+
+/// summary.json of an MHT run of `frames` frames at `fps` that took `elapsed` s: ms per frame,
+/// I and J, the stages' CPU time per frame, the warnings counted and the fitted subject.
+fn mht_summary(tracker: &Tracker, frames: usize, fps: f64, elapsed: f64, warnings: usize) -> Summary {
+    let (stage, n) = (tracker.stage_times(), frames.max(1) as f64);
+    Summary {
+        frames,
+        ms_per_frame: 1e3 * elapsed / n,
+        states: tracker.config().states,
+        hypotheses: tracker.config().hypotheses,
+        fps,
+        stage_ms_per_frame: [
+            ("association", stage.association),
+            ("visibility", stage.visibility),
+            ("solving", stage.solving),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), 1e3 * v / n))
+        .collect(),
+        warnings,
+        subject: tracker.subject_report(),
+    }
+}
+
+/// [`mht_summary`] for the 3D-first labeller: `states` = `hypotheses` = 0 (it keeps none).
+fn labeller_summary(labeller: &Labeller3d, frames: usize, fps: f64, elapsed: f64, warnings: usize) -> Summary {
+    let (stage, n) = (labeller.stage_times(), frames.max(1) as f64);
+    Summary {
+        frames,
         ms_per_frame: 1e3 * elapsed / n,
         states: 0,
         hypotheses: 0,
-        fps: meta.fps,
+        fps,
         stage_ms_per_frame: [
             ("reconstruction", stage.reconstruction),
             ("labelling", stage.labelling),
@@ -318,12 +299,7 @@ pub fn track_stream_3d(
         .into_iter()
         .map(|(k, v)| (k.to_string(), 1e3 * v / n))
         .collect(),
-        warnings: warned_in + input_warnings,
-        subject: labeller.subject_report(),
-    };
-    Ok(StreamRun {
-        summary,
-        subject: labeller.into_subject(),
         warnings,
-    })
+        subject: labeller.subject_report(),
+    }
 }
