@@ -59,9 +59,11 @@ fn default_sigpipe() {
     }
 }
 
-/// On SIGINT or SIGTERM: removes every folder under construction (twice, a moment apart,
-/// since the work goes on meanwhile and commits are refused from the first pass on) and
-/// exits with 128 + the signal's number, leaving no output folder and no partial one.
+/// On SIGINT or SIGTERM: removes every folder under construction and exits with 128 + the
+/// signal's number, leaving no output folder and no partial one. Commits are refused from the
+/// first pass on, but the work goes on meanwhile and may recreate a folder it writes into (a
+/// loaded machine delays it), so the folders are cleared again every 50 ms until two passes
+/// running find nothing (at most 2 s).
 fn clean_up_on_interrupt() {
     use signal_hook::consts::{SIGINT, SIGTERM};
     let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM]) else {
@@ -70,8 +72,16 @@ fn clean_up_on_interrupt() {
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
             trellis_model::sequence::remove_staged();
-            std::thread::sleep(std::time::Duration::from_millis(200));
-            trellis_model::sequence::remove_staged();
+            let start = std::time::Instant::now();
+            let mut clean = 0;
+            while clean < 2 && start.elapsed() < std::time::Duration::from_secs(2) {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                clean = if trellis_model::sequence::remove_staged() == 0 {
+                    clean + 1
+                } else {
+                    0
+                };
+            }
             eprintln!("interrupted; removed the output under construction");
             std::process::exit(128 + sig);
         }

@@ -18,6 +18,7 @@ use crate::subject::Subject;
 use mujoco_rs::prelude::*;
 use nalgebra::{Matrix3, Vector3};
 use std::fmt::Write as _;
+use std::io::Write;
 
 /// Centimetres per metre.
 const CM: f64 = 100.0;
@@ -146,19 +147,31 @@ fn hierarchy(t: &Tree, subject: &Subject, b: usize, depth: usize, s: &mut String
 /// The BVH text of `poses` (one qpos per frame, `None` before the subject was found) at
 /// `fps`.
 pub fn bvh(subject: &Subject, poses: &[Option<Vec<f64>>], fps: f64) -> String {
+    let mut out = Vec::new();
+    let first = poses.iter().flatten().next().map(Vec::as_slice);
+    write_bvh(&mut out, subject, poses.len(), first, poses.iter().cloned(), fps).expect("writing to memory");
+    String::from_utf8(out).expect("BVH text is UTF-8")
+}
+
+/// [`bvh`] written to `out` as the `frames` poses come from `poses` (so they need not all be
+/// held at once); `first` is the first solved pose (what frames without one show).
+pub fn write_bvh(
+    out: &mut impl Write,
+    subject: &Subject,
+    frames: usize,
+    first: Option<&[f64]>,
+    poses: impl Iterator<Item = Option<Vec<f64>>>,
+    fps: f64,
+) -> std::io::Result<()> {
     let t = tree(subject);
     let mut s = String::from("HIERARCHY\n");
     hierarchy(&t, subject, t.root, 0, &mut s);
     let mut bodies = Vec::new();
     order(&t, t.root, &mut bodies);
-    let _ = writeln!(s, "MOTION\nFrames: {}\nFrame Time: {:.9}", poses.len(), 1.0 / fps);
+    let _ = writeln!(s, "MOTION\nFrames: {}\nFrame Time: {:.9}", frames, 1.0 / fps);
+    out.write_all(s.as_bytes())?;
     let mut data = subject.data();
-    let fallback: Vec<f64> = poses
-        .iter()
-        .flatten()
-        .next()
-        .cloned()
-        .unwrap_or_else(|| data.qpos().to_vec());
+    let fallback: Vec<f64> = first.map_or_else(|| data.qpos().to_vec(), <[f64]>::to_vec);
     let c = to_bvh();
     let mut prev = vec![[0.0f64; 3]; t.parent.len()];
     for pose in poses {
@@ -184,10 +197,10 @@ pub fn bvh(subject: &Subject, poses: &[Option<Vec<f64>>], fps: f64) -> String {
             prev[b] = deg;
             row.extend(deg.iter().map(|x| format!("{x:.6}")));
         }
-        s.push_str(&row.join(" "));
-        s.push('\n');
+        out.write_all(row.join(" ").as_bytes())?;
+        out.write_all(b"\n")?;
     }
-    s
+    Ok(())
 }
 
 #[cfg(test)]

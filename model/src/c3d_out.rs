@@ -163,8 +163,23 @@ fn parameter_section(labels: &[String], frames: usize, fps: f64, data_start: u16
     p.bytes
 }
 
-/// Writes `frames` (each one point per label) as a C3D file, atomically.
-pub fn write(path: &Path, labels: &[String], frames: &[Vec<C3dPoint>], fps: f64) -> Result<()> {
+/// Appends one frame's points as the data section stores them (x, y, z in mm and the fourth
+/// word, four little-endian `f32` each; a gap's coordinates are 0).
+pub fn encode_frame(frame: &[C3dPoint], out: &mut Vec<u8>) {
+    for p in frame {
+        let (xyz, w) = match p.residual_mm {
+            None => ([0f32; 3], -1.0),
+            Some(_) => (p.mm.map(|v| v as f32), p.fourth_word()),
+        };
+        for v in xyz.iter().chain([&w]) {
+            out.extend(v.to_le_bytes());
+        }
+    }
+}
+
+/// The 512-byte header and the parameter section of a file of `frames` frames of `labels`'
+/// points: what comes before the data [`encode_frame`] gives.
+pub fn header(path: &Path, labels: &[String], frames: usize, fps: f64) -> Result<Vec<u8>> {
     if labels.len() > 255 {
         return Err(Error::Model(format!(
             "{}: C3D holds at most 255 labelled points here, not {}",
@@ -173,9 +188,9 @@ pub fn write(path: &Path, labels: &[String], frames: &[Vec<C3dPoint>], fps: f64)
         )));
     }
     let n = labels.len();
-    let blocks = parameter_section(labels, frames.len(), fps, 0).len() / 512;
+    let blocks = parameter_section(labels, frames, fps, 0).len() / 512;
     let data_start = (2 + blocks) as u16;
-    let params = parameter_section(labels, frames.len(), fps, data_start);
+    let params = parameter_section(labels, frames, fps, data_start);
     let mut out = vec![0u8; 512];
     let put16 = |out: &mut Vec<u8>, word: usize, v: u16| out[2 * word..2 * word + 2].copy_from_slice(&v.to_le_bytes());
     out[0] = 2;
@@ -183,27 +198,29 @@ pub fn write(path: &Path, labels: &[String], frames: &[Vec<C3dPoint>], fps: f64)
     put16(&mut out, 1, n as u16);
     put16(&mut out, 2, 0);
     put16(&mut out, 3, 1);
-    put16(&mut out, 4, frames.len().clamp(1, u16::MAX as usize) as u16);
+    put16(&mut out, 4, frames.clamp(1, u16::MAX as usize) as u16);
     put16(&mut out, 5, 0);
     out[12..16].copy_from_slice(&(-RESIDUAL_STEP_MM as f32).to_le_bytes());
     put16(&mut out, 8, data_start);
     put16(&mut out, 9, 0);
     out[20..24].copy_from_slice(&(fps as f32).to_le_bytes());
     out.extend(params);
+    Ok(out)
+}
+
+/// Zero bytes that pad a file of `len` bytes to whole 512-byte blocks.
+pub fn padding(len: usize) -> usize {
+    len.div_ceil(512) * 512 - len
+}
+
+/// Writes `frames` (each one point per label) as a C3D file, atomically.
+pub fn write(path: &Path, labels: &[String], frames: &[Vec<C3dPoint>], fps: f64) -> Result<()> {
+    let mut out = header(path, labels, frames.len(), fps)?;
     for frame in frames {
-        debug_assert_eq!(frame.len(), n);
-        for p in frame {
-            let (xyz, w) = match p.residual_mm {
-                None => ([0f32; 3], -1.0),
-                Some(_) => (p.mm.map(|v| v as f32), p.fourth_word()),
-            };
-            for v in xyz.iter().chain([&w]) {
-                out.extend(v.to_le_bytes());
-            }
-        }
+        debug_assert_eq!(frame.len(), labels.len());
+        encode_frame(frame, &mut out);
     }
-    let padded = out.len().div_ceil(512) * 512;
-    out.resize(padded, 0);
+    out.resize(out.len() + padding(out.len()), 0);
     write_atomic(path, &out)
 }
 

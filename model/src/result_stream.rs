@@ -5,14 +5,15 @@
 //! bytes a frame) and `pose.bvh`, `markers.c3d`, `subject.xml` and `summary.json` written at
 //! [`ResultStream::finish`]. Write it into a staging folder
 //! ([`crate::StagedDir`]): until then the files are incomplete.
-use crate::c3d_out::{self, C3dPoint};
+use crate::bvh_out;
+use crate::c3d_out;
 use crate::error::{write_atomic, Error, Result};
 use crate::result::{c3d_frame, pose_names, FrameResult, Summary};
 use crate::rig::Rig;
 use crate::subject::{Data, Subject};
 use nalgebra::Point2;
 use std::fmt::Write as _;
-use std::io::{BufWriter, Write};
+use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 /// One CSV file written row by row.
@@ -61,9 +62,41 @@ pub struct ResultStream {
     online: Rows,
     pose: Rows,
     fill_gaps: bool,
-    poses: Vec<Option<Vec<f64>>>,
-    points: Vec<Vec<C3dPoint>>,
+    /// Each decided frame's C3D data (as the file stores it) and pose (a presence byte, then
+    /// nq little-endian `f64`), spilled to files beside the results until [`Self::finish`]
+    /// writes `markers.c3d` and `pose.bvh` from them: memory stays flat however long the take.
+    c3d_data: Spill,
+    pose_data: Spill,
+    first_pose: Option<Vec<f64>>,
+    bytes: Vec<u8>,
     line: String,
+}
+
+/// A scratch file written as the frames come and read back once.
+struct Spill {
+    path: PathBuf,
+    out: BufWriter<std::fs::File>,
+}
+
+impl Spill {
+    fn create(path: PathBuf) -> Result<Spill> {
+        let f = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(Spill {
+            out: BufWriter::new(f),
+            path,
+        })
+    }
+
+    fn write(&mut self, b: &[u8]) -> Result<()> {
+        self.out.write_all(b).map_err(|e| Error::io(&self.path, e))
+    }
+
+    /// Flushes the file and opens it for reading (it is removed when the reader is done).
+    fn reader(mut self) -> Result<(PathBuf, BufReader<std::fs::File>)> {
+        self.out.flush().map_err(|e| Error::io(&self.path, e))?;
+        let f = std::fs::File::open(&self.path).map_err(|e| Error::io(&self.path, e))?;
+        Ok((self.path, BufReader::new(f)))
+    }
 }
 
 impl ResultStream {
@@ -81,8 +114,10 @@ impl ResultStream {
             markers: subject.marker_names.clone(),
             nq: names.len(),
             fill_gaps,
-            poses: Vec::new(),
-            points: Vec::new(),
+            c3d_data: Spill::create(dir.join(".markers.c3d.data"))?,
+            pose_data: Spill::create(dir.join(".pose.bvh.data"))?,
+            first_pose: None,
+            bytes: Vec::new(),
             line: String::new(),
         })
     }
@@ -119,8 +154,18 @@ impl ResultStream {
         });
         let n = self.markers.len();
         let points = c3d_frame(r, solved.as_deref(), n, rig, dets, self.fill_gaps);
-        self.points.push(points);
-        self.poses.push(r.qpos.clone());
+        self.bytes.clear();
+        c3d_out::encode_frame(&points, &mut self.bytes);
+        self.c3d_data.write(&self.bytes)?;
+        self.bytes.clear();
+        self.bytes.push(r.qpos.is_some() as u8);
+        if let Some(q) = &r.qpos {
+            q.iter().for_each(|v| self.bytes.extend(v.to_le_bytes()));
+            if self.first_pose.is_none() {
+                self.first_pose = Some(q.clone());
+            }
+        }
+        self.pose_data.write(&self.bytes)?;
         Ok(())
     }
 
@@ -142,12 +187,57 @@ impl ResultStream {
     /// Closes the CSV files and writes `pose.bvh`, `markers.c3d`, `subject.xml` (the body the
     /// poses are of) and `summary.json`.
     pub fn finish(self, subject: &Subject, fps: f64, summary: &Summary) -> Result<()> {
+        let frames = self.labels.frames;
         self.labels.finish()?;
         self.online.finish()?;
         self.pose.finish()?;
-        let bvh = crate::bvh_out::bvh(subject, &self.poses, fps);
-        write_atomic(&self.dir.join("pose.bvh"), bvh.as_bytes())?;
-        c3d_out::write(&self.dir.join("markers.c3d"), &self.markers, &self.points, fps)?;
+        // markers.c3d: the header (which counts the frames), the spilled data, the padding.
+        let path = self.dir.join("markers.c3d");
+        let (spill, mut data) = self.c3d_data.reader()?;
+        let head = c3d_out::header(&path, &self.markers, frames, fps)?;
+        let len = head.len() + frames * 16 * self.markers.len();
+        let mut c3d = Rows::create(path.clone(), "")?;
+        c3d.out.write_all(&head).map_err(|e| Error::io(&path, e))?;
+        std::io::copy(&mut data, &mut c3d.out).map_err(|e| Error::io(&path, e))?;
+        c3d.out
+            .write_all(&vec![0u8; c3d_out::padding(len)])
+            .map_err(|e| Error::io(&path, e))?;
+        c3d.finish()?;
+        let _ = std::fs::remove_file(spill);
+        // pose.bvh from the spilled poses, one frame at a time.
+        let nq = self.nq;
+        let (spill, mut data) = self.pose_data.reader()?;
+        let mut failed = None;
+        let poses = std::iter::from_fn(|| {
+            let mut flag = [0u8; 1];
+            if let Err(e) = data.read_exact(&mut flag) {
+                failed = Some(e);
+                return None;
+            }
+            if flag[0] == 0 {
+                return Some(None);
+            }
+            let mut q = vec![0u8; 8 * nq];
+            if let Err(e) = data.read_exact(&mut q) {
+                failed = Some(e);
+                return None;
+            }
+            Some(Some(
+                q.chunks_exact(8)
+                    .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+                    .collect(),
+            ))
+        })
+        .take(frames);
+        let path = self.dir.join("pose.bvh");
+        let mut bvh = Rows::create(path.clone(), "")?;
+        bvh_out::write_bvh(&mut bvh.out, subject, frames, self.first_pose.as_deref(), poses, fps)
+            .map_err(|e| Error::io(&path, e))?;
+        if let Some(e) = failed {
+            return Err(Error::io(&spill, e));
+        }
+        bvh.finish()?;
+        let _ = std::fs::remove_file(spill);
         write_atomic(&self.dir.join("subject.xml"), subject.xml.as_bytes())?;
         let json = serde_json::to_string_pretty(summary).expect("summary serialises");
         write_atomic(&self.dir.join("summary.json"), json.as_bytes())
