@@ -10,7 +10,8 @@ demo: setup
 	$(CARGO) run --release -- demo
 
 # The tests, the fuzz targets replayed over their committed corpus and regressions (on stable
-# Rust; scripts/fuzz.sh fuzzes them), then the accuracy regression checks against the committed
+# Rust, in the workspace's target folder so only the Trellis crates build again; scripts/fuzz.sh
+# fuzzes them), then the accuracy regression checks against the committed
 # baselines: the short paper sweep, and the CI suite (at most 3 minutes on 2 cores), which
 # fails when a cell's mean detection accuracy drops by more than the tolerance or its worst run
 # falls below its floor.
@@ -21,7 +22,7 @@ CI_TOLERANCE ?= 0.01
 
 test: setup
 	$(CARGO) test --workspace --release
-	cd fuzz && $(CARGO) test --release -q
+	cd fuzz && CARGO_TARGET_DIR=../target $(CARGO) test --release -q
 	$(CARGO) run --release -q -- bench $(BENCH_CHECK) --check tests/data/bench-baseline.json
 	$(CARGO) run --release -q -- bench --suite $(CI_SUITE) --out out/ci --check $(CI_BASELINE) --tolerance $(CI_TOLERANCE)
 
