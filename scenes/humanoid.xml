@@ -43,6 +43,7 @@
         <site name="CLAV" pos="0.085 0 0.4"/>
         <site name="STRN" pos="0.12 0 0.24"/>
         <site name="RBAK" pos="-0.1 -0.09 0.3"/>
+        <site name="LSCP" pos="-0.1 0.1 0.38"/>
 
         <body name="head" pos="0 0 0.46">
           <joint name="neck_x" axis="1 0 0" range="-40 40"/>
@@ -64,6 +65,7 @@
           <geom name="l_upper_arm" type="capsule" fromto="0 0 -0.05 0 0 -0.26" size="0.045"/>
           <site name="LUPA" pos="-0.02 0.055 -0.15"/>
           <site name="LELB" pos="0 0.055 -0.29"/>
+          <site name="LUPB" pos="0.055 0.01 -0.2"/>
           <body name="l_forearm" pos="0 0 -0.29">
             <joint name="l_elbow" axis="0 -1 0" range="0 150"/>
             <geom name="l_forearm" type="capsule" fromto="0 0 -0.02 0 0 -0.24" size="0.038"/>
@@ -72,6 +74,7 @@
             <site name="LWRA" pos="0 0.045 -0.26"/>
             <site name="LWRB" pos="0 -0.045 -0.26"/>
             <site name="LFIN" pos="0 0 -0.385"/>
+            <site name="LFRB" pos="0.045 0.01 -0.08"/>
           </body>
         </body>
 
@@ -82,6 +85,7 @@
           <geom name="r_upper_arm" type="capsule" fromto="0 0 -0.05 0 0 -0.26" size="0.045"/>
           <site name="RUPA" pos="-0.02 -0.055 -0.15"/>
           <site name="RELB" pos="0 -0.055 -0.29"/>
+          <site name="RUPB" pos="0.055 -0.01 -0.2"/>
           <body name="r_forearm" pos="0 0 -0.29">
             <joint name="r_elbow" axis="0 -1 0" range="0 150"/>
             <geom name="r_forearm" type="capsule" fromto="0 0 -0.02 0 0 -0.24" size="0.038"/>
@@ -90,6 +94,7 @@
             <site name="RWRA" pos="0 -0.045 -0.26"/>
             <site name="RWRB" pos="0 0.045 -0.26"/>
             <site name="RFIN" pos="0 0 -0.385"/>
+            <site name="RFRB" pos="0.045 -0.01 -0.08"/>
           </body>
         </body>
       </body>
@@ -101,16 +106,19 @@
         <geom name="l_thigh" type="capsule" fromto="0 0 -0.02 0 0 -0.39" size="0.07"/>
         <site name="LTHI" pos="0.02 0.08 -0.22"/>
         <site name="LKNE" pos="0 0.075 -0.42"/>
+        <site name="LTHB" pos="0.08 0 -0.12"/>
         <body name="l_shin" pos="0 0 -0.42">
           <joint name="l_knee" axis="0 1 0" range="0 150"/>
           <geom name="l_shin" type="capsule" fromto="0 0 -0.02 0 0 -0.37" size="0.05"/>
           <site name="LTIB" pos="0.02 0.06 -0.2"/>
           <site name="LANK" pos="0 0.06 -0.41"/>
+          <site name="LTIF" pos="0.06 0 -0.12"/>
           <body name="l_foot" pos="0 0 -0.41">
             <joint name="l_ankle" axis="0 -1 0" range="-50 25"/>
             <geom name="l_foot" type="capsule" fromto="-0.04 0 -0.045 0.14 0 -0.05" size="0.035"/>
             <site name="LHEE" pos="-0.085 0 -0.045"/>
             <site name="LTOE" pos="0.12 0 -0.005"/>
+            <site name="LMT5" pos="0.07 0.045 -0.045"/>
           </body>
         </body>
       </body>
@@ -122,16 +130,19 @@
         <geom name="r_thigh" type="capsule" fromto="0 0 -0.02 0 0 -0.39" size="0.07"/>
         <site name="RTHI" pos="0.02 -0.08 -0.22"/>
         <site name="RKNE" pos="0 -0.075 -0.42"/>
+        <site name="RTHB" pos="0.08 0 -0.12"/>
         <body name="r_shin" pos="0 0 -0.42">
           <joint name="r_knee" axis="0 1 0" range="0 150"/>
           <geom name="r_shin" type="capsule" fromto="0 0 -0.02 0 0 -0.37" size="0.05"/>
           <site name="RTIB" pos="0.02 -0.06 -0.2"/>
           <site name="RANK" pos="0 -0.06 -0.41"/>
+          <site name="RTIF" pos="0.06 0 -0.12"/>
           <body name="r_foot" pos="0 0 -0.41">
             <joint name="r_ankle" axis="0 -1 0" range="-50 25"/>
             <geom name="r_foot" type="capsule" fromto="-0.04 0 -0.045 0.14 0 -0.05" size="0.035"/>
             <site name="RHEE" pos="-0.085 0 -0.045"/>
             <site name="RTOE" pos="0.12 0 -0.005"/>
+            <site name="RMT5" pos="0.07 -0.045 -0.045"/>
           </body>
         </body>
       </body>

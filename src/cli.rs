@@ -292,6 +292,7 @@ fn run_labeller_3d(seq: ObservedSequence, cfg: Labeller3dConfig) -> TrackRun {
 /// subject they may override) and writes the result folder `args.out`.
 fn track_to(args: &TrackArgs) -> Result<Summary> {
     let (seqdir, out) = (&args.seqdir, &args.out);
+    let loading = std::time::Instant::now();
     let mut seq = ObservedSequence::load(seqdir)?;
     if let Some(rig) = &args.rig {
         seq = seq.with_rig(rig).context("--rig")?;
@@ -300,10 +301,12 @@ fn track_to(args: &TrackArgs) -> Result<Summary> {
         seq = seq.with_subject(subject).context("--subject")?;
     }
     let fps = seq.meta.fps;
-    let run = match args.tracker {
+    let loading = loading.elapsed().as_secs_f64();
+    let mut run = match args.tracker {
         TrackerKind::ThreeD => run_labeller_3d(seq, args.config_3d()),
         _ => run_tracker(seq, args.config(), true),
     };
+    run.summary.add_wall("load", loading);
     write_results(out, &run.best, Some(&run.online), &run.subject, fps, &run.summary)
         .with_context(|| format!("writing {}", out.display()))?;
     Ok(run.summary)

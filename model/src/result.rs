@@ -23,7 +23,9 @@ pub struct FrameResult {
 pub struct Summary {
     /// Frames tracked.
     pub frames: usize,
-    /// Wall-clock milliseconds per frame.
+    /// Wall-clock milliseconds per frame of everything the run did — start-up, tracking,
+    /// refreshes, relabelling the best path, and from the command line also loading the
+    /// sequence and writing the result — over the frames.
     pub ms_per_frame: f64,
     /// I: state hypotheses kept per frame.
     pub states: usize,
@@ -31,8 +33,12 @@ pub struct Summary {
     pub hypotheses: usize,
     /// The sequence's frame rate (Hz).
     pub fps: f64,
-    /// Milliseconds per frame spent in association, visibility and pose solving.
+    /// CPU milliseconds per frame (summed over threads, so they may exceed the wall-clock)
+    /// spent in association, visibility and pose solving.
     pub stage_ms_per_frame: std::collections::BTreeMap<String, f64>,
+    /// `ms_per_frame` by stage (wall-clock ms per frame): they add up to it.
+    #[serde(default)]
+    pub wall_ms_per_frame: std::collections::BTreeMap<String, f64>,
     /// Input problems worked around.
     pub warnings: usize,
     /// The subject's shape as the tracker fitted it (absent when it did not fit one).
@@ -60,6 +66,13 @@ pub struct SubjectReport {
 }
 
 impl Summary {
+    /// Adds `secs` of wall-clock over the whole run to `stage` and to `ms_per_frame`.
+    pub fn add_wall(&mut self, stage: &str, secs: f64) {
+        let ms = 1e3 * secs / self.frames.max(1) as f64;
+        *self.wall_ms_per_frame.entry(stage.to_string()).or_default() += ms;
+        self.ms_per_frame += ms;
+    }
+
     /// Reads `summary.json`.
     pub fn load(path: &Path) -> Result<Summary> {
         serde_json::from_str(&read_to_string(path)?).map_err(|e| Error::parse(path, e.line(), e.to_string()))
@@ -214,6 +227,7 @@ pub fn write_results(
     fps: f64,
     summary: &Summary,
 ) -> Result<()> {
+    let started = std::time::Instant::now();
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     write_atomic(
         &dir.join("labels.csv"),
@@ -233,7 +247,10 @@ pub fn write_results(
         fps,
     )?;
     write_atomic(&dir.join("subject.xml"), subject.xml.as_bytes())?;
-    let json = serde_json::to_string_pretty(summary).expect("summary serialises");
+    // The summary counts the writing too (all but its own few bytes).
+    let mut summary = summary.clone();
+    summary.add_wall("output", started.elapsed().as_secs_f64());
+    let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
     write_atomic(&dir.join("summary.json"), json.as_bytes())
 }
 

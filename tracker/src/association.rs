@@ -90,11 +90,20 @@ pub fn camera_costs(
         if pd <= 0.0 {
             continue;
         }
+        // S⁻¹ and ln det S once per marker, not per detection; the gate bounds each
+        // coordinate of the residual (|r_x| ≤ √(gate S_xx)) before the quadratic form.
+        let s = &pred.cov[r];
+        let Some(inv) = s.try_inverse() else { continue };
+        let base = -pd.ln() + (std::f64::consts::TAU * s.determinant().sqrt()).ln() + ln_fa_density;
+        let (bx, by) = ((cfg.gate * s[(0, 0)]).sqrt(), (cfg.gate * s[(1, 1)]).sqrt());
         for (j, z) in detections.iter().enumerate() {
-            if let Some((lg, d2)) = log_gaussian(&(z - u), &pred.cov[r]) {
-                if d2 <= cfg.gate {
-                    data[r * cols + j] = -(pd.ln() + lg) + ln_fa_density;
-                }
+            let d = z - u;
+            if d.x.abs() > bx || d.y.abs() > by {
+                continue;
+            }
+            let d2 = d.dot(&(inv * d));
+            if d2 <= cfg.gate {
+                data[r * cols + j] = base + 0.5 * d2;
             }
         }
     }

@@ -25,6 +25,19 @@ pub struct TrackerConfig {
     /// L: the fixed lag of the online output (frames): frame k − L is committed as frame k
     /// arrives.
     pub lag: usize,
+    /// Branching margin (nats): a hypothesis tries its j-th association only when that costs
+    /// (−log-likelihood at the prediction) at most this much more than its best, so J adapts
+    /// to the ambiguity — one association when the next is e^−margin as likely or less.
+    /// Infinite: always the J best (the paper).
+    pub branch_margin: f64,
+    /// Solve an association proposed by several hypotheses whose predictions agree (as
+    /// [`crate::mht`]'s selection would merge their candidates) only once, from the one whose
+    /// path and association score best, instead of solving each and merging after.
+    pub collapse_duplicates: bool,
+    /// Pruning margin (nats): a hypothesis more than this far behind the best path is
+    /// dropped, so I adapts too — a path e^−margin as likely as the best is not kept (the
+    /// other-facing slot keeps its own margin). Infinite: always the I best (the paper).
+    pub state_margin: f64,
     /// λ_FA and the χ² gate of the association.
     pub association: AssociationConfig,
     /// The pose solver: σ (px, which also forms Σ = σ² I in the association), iterations and
@@ -67,6 +80,9 @@ impl TrackerConfig {
             states,
             hypotheses,
             lag: 10,
+            branch_margin: 10.0,
+            collapse_duplicates: true,
+            state_margin: f64::INFINITY,
             association: AssociationConfig::default(),
             solver: SolverConfig::default(),
             visibility: VisibilityModel::default(),
@@ -103,9 +119,9 @@ pub struct RecoveryConfig {
     /// solving alternated with shrinking spreads from its prediction), so a limb that drifted
     /// out of its gates can find its detections again.
     pub wide_reassociation: bool,
-    /// Limbs that the best candidate leaves suspect (a marker expected but missing, or an
-    /// unexplained detection in reach) for a second frame are re-seeded and refined on their
-    /// own, paying [`RecoveryConfig::limb_jump_cost`].
+    /// Limbs that the best candidate leaves suspect (by [`RecoveryConfig::suspect_nats`] of
+    /// evidence that a marker is lost) are re-seeded and refined on their own, paying
+    /// [`RecoveryConfig::limb_jump_cost`].
     pub limb_reacquisition: bool,
     /// When the best path leaves more detections unexplained than false alarms account for,
     /// [`RecoveryConfig::partial_frames`] running, its best candidate is re-seeded (as it is,
@@ -130,6 +146,18 @@ pub struct RecoveryConfig {
     /// How far behind the leader (nats) the best candidate facing the other way may be and
     /// still take the other-facing slot.
     pub other_facing_margin: f64,
+    /// Threshold (nats) of the per-marker CUSUM of the log-likelihood ratio "lost" against
+    /// "tracked" (misses in the cameras expecting the marker, unexplained detections in its
+    /// limb's reach) past which the limb is suspect and re-acquired: ln 1000, evidence a
+    /// thousand to one.
+    pub suspect_nats: f64,
+    /// Shortest time (s) a marker's run of evidence must span before its limb is suspect (and
+    /// never less than two frames): one bad frame is not a lost limb.
+    pub suspect_min_s: f64,
+    /// Run the wide-gate re-association only when the previous frame's best path left
+    /// something amiss — a limb's run of surprise, or its unexplained detections as false
+    /// alarms, past [`RecoveryConfig::suspect_nats`] — instead of every frame.
+    pub wide_when_amiss: bool,
     /// Consecutive frames in which the best path explains too little before the subject counts
     /// as lost.
     pub lost_frames: usize,
@@ -152,6 +180,9 @@ impl Default for RecoveryConfig {
             refresh_cost: 10.0,
             limb_jump_cost: 10.0,
             other_facing_margin: 100.0,
+            suspect_nats: 6.9,
+            suspect_min_s: 0.02,
+            wide_when_amiss: true,
             lost_frames: 3,
             partial_frames: 3,
             max_refreshes: 3,

@@ -17,6 +17,7 @@ pub mod run;
 pub mod sensor;
 pub mod solver;
 pub mod spd;
+pub mod timing;
 pub mod visibility;
 
 pub use config::{RecoveryConfig, ShapeConfig, TrackerConfig};

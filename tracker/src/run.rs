@@ -53,16 +53,18 @@ pub fn track_sequence_with(
         }
         progress();
     }
-    let elapsed = t.elapsed().as_secs_f64();
     inspect(&tracker);
+    let relabelling = Instant::now();
     let best = tracker.best_path();
     online.extend(best.iter().skip(online.len()).cloned());
+    let relabelling = relabelling.elapsed().as_secs_f64();
+    let elapsed = t.elapsed().as_secs_f64();
     let stage = tracker.stage_times();
     let n = meta.frames.max(1) as f64;
     warnings.extend(tracker.warnings().iter().cloned());
-    let summary = Summary {
+    let mut summary = Summary {
         frames: meta.frames,
-        ms_per_frame: 1e3 * elapsed / n,
+        ms_per_frame: 0.0,
         states,
         hypotheses,
         fps: meta.fps,
@@ -76,7 +78,13 @@ pub fn track_sequence_with(
         .collect(),
         warnings: warnings.len(),
         subject: tracker.subject_report(),
+        wall_ms_per_frame: Default::default(),
     };
+    // The wall-clock by stage; what no stage holds (progress, inspection) is `other`.
+    let laps = tracker.wall_times();
+    laps.secs().iter().for_each(|(k, v)| summary.add_wall(k, *v));
+    summary.add_wall("relabelling", relabelling);
+    summary.add_wall("other", (elapsed - laps.total() - relabelling).max(0.0));
     TrackRun {
         best,
         online,
@@ -128,6 +136,7 @@ pub fn track_sequence_3d(seq: ObservedSequence, cfg: Labeller3dConfig, progress:
         .collect(),
         warnings: warnings.len(),
         subject: None,
+        wall_ms_per_frame: [("labelling".to_string(), 1e3 * elapsed / n)].into_iter().collect(),
     };
     TrackRun {
         online: best.clone(),

@@ -116,8 +116,8 @@ mod tests {
     use nalgebra::{DMatrix, Matrix3xX};
 
     /// The projected state covariance (computed over each marker's chain of dofs only) against
-    /// the dense J_proj J P Jᵀ J_projᵀ with the full marker Jacobian; Σ alone without a
-    /// spread; and P_D = λ_D · v of the blurred visibility.
+    /// the dense J_proj J P Jᵀ J_projᵀ with the full marker Jacobian; without a spread, Σ and
+    /// the body model's own spread alone; and P_D = λ_D · v of the visibility blurred by it.
     #[test]
     fn state_spread_is_the_dense_projected_covariance() {
         let (q, _) = standing();
@@ -144,12 +144,18 @@ mod tests {
                     continue;
                 };
                 let jm = Matrix3xX::from_fn(nv, |r, k| jac[m * 3 * nv + r * nv + k]);
-                let c3 = &jm * &p * jm.transpose();
+                // The body model's own spread joins every marker's covariance.
+                let body = Matrix3::identity() * ctx.body_sd_m.powi(2);
+                let c3 = &jm * &p * jm.transpose() + body;
                 let expect = Matrix2::identity() * sigma2 + jp * c3 * jp.transpose();
                 let got = with[c].cov[m];
                 assert!((got - expect).amax() < 1e-9 * expect.amax(), "camera {c}, marker {m}");
-                assert_eq!(plain[c].cov[m], Matrix2::identity() * sigma2);
-                let v = ctx.cfg.visibility.visibility(&shapes, x, s.marker_bodies[m], cam);
+                let expect_plain = Matrix2::identity() * sigma2 + jp * body * jp.transpose();
+                assert!((plain[c].cov[m] - expect_plain).amax() < 1e-9 * expect_plain.amax());
+                let v = ctx
+                    .cfg
+                    .visibility
+                    .visibility_uncertain(&shapes, x, s.marker_bodies[m], cam, ctx.body_sd_m);
                 assert!((plain[c].pd[m] - ctx.cfg.visibility.detect_prob * v).abs() < 1e-12);
                 checked += 1;
             }

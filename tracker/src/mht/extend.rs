@@ -4,6 +4,14 @@
 //! with the likelihood's visibility terms while the best candidate's suspect limbs are
 //! re-acquired. Proposals and solve jobs run in parallel and come back in a fixed order,
 //! whatever the thread count.
+//!
+//! At 100 fps the prediction is within millimetres and most frames have one plausible
+//! association, which every hypothesis proposes alike; solving it I × J times only to merge
+//! the results is most of the cost. So J adapts to the ambiguity (an association is tried
+//! only within [`crate::TrackerConfig::branch_margin`] nats of the hypothesis's best), an
+//! association that several hypotheses propose from agreeing predictions is solved once
+//! ([`crate::TrackerConfig::collapse_duplicates`]), and the wide-gate re-association runs
+//! when the last frame left something amiss.
 use super::expected::Spread;
 use super::monitor::Monitor;
 use super::reacquire::TopCheck;
@@ -13,8 +21,10 @@ use super::trellis::Node;
 use super::{observations, Candidate, Context, StageTimes};
 use crate::association::{best_associations, CameraAssociation};
 use crate::solver::{PoseSolver, Prior, SolverConfig};
+use crate::timing::Laps;
 use nalgebra::{DMatrix, Point2};
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::time::Instant;
 
 /// Spreads (m) of the best parent's wide-gate re-association, widest first: shorter than
@@ -37,6 +47,9 @@ pub(super) struct Proposal {
     /// The motion prior of the solves (`None` with the prior switched off).
     pub prior: Option<Prior>,
     assocs: Vec<Vec<CameraAssociation>>,
+    /// Each association's cost (nats, −log-likelihood at the prediction up to the frame's
+    /// shared constant).
+    costs: Vec<f64>,
 }
 
 impl Proposal {
@@ -57,23 +70,17 @@ pub(super) enum Job {
 }
 
 impl Context {
-    /// What hypothesis `parent` proposes for the next frame, before any solving: its
-    /// prediction and motion prior, and its J best associations. `None` before the subject
-    /// was found.
+    /// What hypothesis `parent` proposes for the next frame from its prediction `pred`,
+    /// before any solving: its motion prior and its J best associations.
     fn propose(
         &self,
         solver: &mut PoseSolver,
         parent: usize,
         node: &Node,
+        pred: Vec<f64>,
         frame: &[Vec<Point2<f64>>],
     ) -> (Option<Proposal>, StageTimes) {
         let mut times = StageTimes::default();
-        let Some(last) = node.qpos.as_deref() else {
-            return (None, times);
-        };
-        let s = &self.subject;
-        let mut pred = vec![0.0; s.nq];
-        self.predictor.predict(s, last, node.velocity.as_deref(), &mut pred);
         let p_pred = self.noise.predicted_covariance(node.info.as_ref());
         let spread = if self.cfg.motion.prediction_covariance {
             Spread::State(&p_pred)
@@ -84,14 +91,19 @@ impl Context {
         let preds = self.predict_cameras(solver, &pred, spread);
         times.visibility += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let assocs = best_associations(&preds, frame, &self.areas, &self.cfg.association, self.cfg.hypotheses);
+        let mut assocs = best_associations(&preds, frame, &self.areas, &self.cfg.association, self.cfg.hypotheses);
         times.association += t.elapsed().as_secs_f64();
+        // J adapts: only associations within the branching margin of the best.
+        if let Some(best) = assocs.first().map(|a| a.cost) {
+            assocs.retain(|a| a.cost - best <= self.cfg.branch_margin);
+        }
         let prior = self.cfg.motion.prior.then(|| self.noise.motion_prior(&pred, &p_pred));
         let proposal = Proposal {
             parent,
             pred,
             p_pred,
             prior,
+            costs: assocs.iter().map(|a| a.cost).collect(),
             assocs: assocs.into_iter().map(|a| a.cameras).collect(),
         };
         (Some(proposal), times)
@@ -173,14 +185,48 @@ impl Context {
         (cand, times)
     }
 
-    /// The solve jobs of a proposal: each of its associations, and for the best hypothesis
-    /// the wide-gate re-association (if switched on).
-    fn jobs_of(&self, p: &Proposal) -> Vec<Job> {
-        let wide = p.parent == 0 && self.cfg.recovery.wide_reassociation;
-        (0..p.assocs.len())
-            .map(Job::Association)
-            .chain(wide.then_some(Job::WideReassociation))
-            .collect()
+    /// The solve jobs of the proposals, in proposal order: each of their associations — less,
+    /// with [`crate::TrackerConfig::collapse_duplicates`], those that a proposal with a better
+    /// path score plus association score proposes too from an agreeing prediction (their
+    /// candidates would merge in `select`) — and for the best hypothesis the wide-gate
+    /// re-association (if switched on, and with `wide_when_amiss` only when `amiss`).
+    fn jobs<'p>(&self, proposals: &[&'p Proposal], prev: &[Node], amiss: bool) -> Vec<(&'p Proposal, Job)> {
+        let rec = &self.cfg.recovery;
+        let wide = rec.wide_reassociation && (amiss || !rec.wide_when_amiss);
+        let mut all: Vec<(usize, usize)> = proposals
+            .iter()
+            .enumerate()
+            .flat_map(|(i, p)| (0..p.assocs.len()).map(move |j| (i, j)))
+            .collect();
+        if self.cfg.collapse_duplicates {
+            let score = |&(i, j): &(usize, usize)| prev[proposals[i].parent].log_prob - proposals[i].costs[j];
+            let mut order = all.clone();
+            order.sort_by(|a, b| score(b).total_cmp(&score(a)).then(a.cmp(b)));
+            let mut seen: HashMap<&[CameraAssociation], Vec<usize>> = HashMap::new();
+            let mut dq = vec![0.0; self.subject.nv];
+            let mut keep = Vec::with_capacity(order.len());
+            for (i, j) in order {
+                let p = proposals[i];
+                let same = seen.entry(&p.assocs[j]).or_default();
+                if !same
+                    .iter()
+                    .any(|&k| poses_agree(&self.subject, &proposals[k].pred, &p.pred, &mut dq))
+                {
+                    same.push(i);
+                    keep.push((i, j));
+                }
+            }
+            keep.sort_unstable();
+            all = keep;
+        }
+        let mut jobs: Vec<(&Proposal, Job)> = Vec::with_capacity(all.len() + 1);
+        for (i, p) in proposals.iter().enumerate() {
+            jobs.extend(all.iter().filter(|a| a.0 == i).map(|&(_, j)| (*p, Job::Association(j))));
+            if wide && p.parent == 0 {
+                jobs.push((*p, Job::WideReassociation));
+            }
+        }
+        jobs
     }
 
     /// Every retained hypothesis (`prev`) extended by its solve jobs, then the leaders' second
@@ -193,23 +239,26 @@ impl Context {
         prev: &[Node],
         frame: &[Vec<Point2<f64>>],
         monitor: &Monitor,
+        laps: &mut Laps,
     ) -> (Vec<Candidate>, Option<TopCheck>, StageTimes) {
+        let preds = self.predictions(prev);
         let proposals: Vec<(Option<Proposal>, StageTimes)> = prev
             .par_iter()
+            .zip(preds)
             .enumerate()
             .map_init(
                 || self.pool.get(&self.subject),
-                |solver, (i, n)| self.propose(solver, i, n, frame),
+                |solver, (i, (n, pred))| match pred {
+                    Some(pred) => self.propose(solver, i, n, pred, frame),
+                    None => (None, StageTimes::default()),
+                },
             )
             .collect();
-        let mut jobs: Vec<(&Proposal, Job)> = Vec::new();
         let mut times = StageTimes::default();
-        for (p, t) in &proposals {
-            times.add(t);
-            if let Some(p) = p {
-                jobs.extend(self.jobs_of(p).into_iter().map(|j| (p, j)));
-            }
-        }
+        proposals.iter().for_each(|(_, t)| times.add(t));
+        let posed: Vec<&Proposal> = proposals.iter().filter_map(|(p, _)| p.as_ref()).collect();
+        let jobs = self.jobs(&posed, prev, monitor.anything_amiss());
+        laps.lap("propose");
         let mut solved: Vec<(Candidate, StageTimes)> = jobs
             .par_iter()
             .map_init(
@@ -217,6 +266,7 @@ impl Context {
                 |solver, &(p, job)| self.solve_job(solver, p, &prev[p.parent], job, frame, None),
             )
             .collect();
+        laps.lap("solve");
         // Limbs the best candidate leaves suspect for a second frame are re-acquired, alongside
         // the leaders' second solves (the best before its second solve stands for the best).
         let top = (monitor.explaining() && self.cfg.recovery.limb_reacquisition)
@@ -243,6 +293,7 @@ impl Context {
                 })
             },
         );
+        laps.lap("second solve, re-acquisition");
         let mut cands: Vec<Candidate> = solved
             .into_iter()
             .map(|(c, t)| {
@@ -310,6 +361,59 @@ impl Context {
         }
     }
 
+    /// Each hypothesis' prediction, or `None` for one that proposes nothing: before the
+    /// subject was found, or (with `collapse_duplicates`) when a better hypothesis predicts
+    /// every marker within σ (px) of where it does in every camera — at the detector's noise
+    /// the two propose the same associations, which would be solved once anyway.
+    fn predictions(&self, prev: &[Node]) -> Vec<Option<Vec<f64>>> {
+        let s = &self.subject;
+        let sigma = self.cfg.solver.sigma_px;
+        let projected: Vec<Option<(Vec<f64>, Vec<Option<Point2<f64>>>)>> = prev
+            .par_iter()
+            .map_init(
+                || self.pool.get(s),
+                |solver, node| {
+                    let last = node.qpos.as_deref()?;
+                    let mut pred = vec![0.0; s.nq];
+                    self.predictor.predict(s, last, node.velocity.as_deref(), &mut pred);
+                    if !self.cfg.collapse_duplicates {
+                        return Some((pred, Vec::new()));
+                    }
+                    s.set_pose(&mut solver.data, &pred);
+                    let markers = s.markers(&solver.data);
+                    let uv = self
+                        .rig
+                        .cameras
+                        .iter()
+                        .flat_map(|c| markers.iter().map(|x| c.project(x)))
+                        .collect();
+                    Some((pred, uv))
+                },
+            )
+            .collect();
+        let same = |a: &[Option<Point2<f64>>], b: &[Option<Point2<f64>>]| {
+            a.iter().zip(b).all(|(x, y)| match (x, y) {
+                (Some(x), Some(y)) => (x - y).norm() <= sigma,
+                (None, None) => true,
+                _ => false,
+            })
+        };
+        let mut kept: Vec<usize> = Vec::new();
+        let mut out = Vec::with_capacity(prev.len());
+        for (i, p) in projected.iter().enumerate() {
+            let dup = self.cfg.collapse_duplicates
+                && p.as_ref().is_some_and(|(_, uv)| {
+                    kept.iter()
+                        .any(|&k| projected[k].as_ref().is_some_and(|(_, o)| same(o, uv)))
+                });
+            if p.is_some() && !dup {
+                kept.push(i);
+            }
+            out.push(p.as_ref().filter(|_| !dup).map(|(q, _)| q.clone()));
+        }
+        out
+    }
+
     /// The solver's configuration with the likelihood's visibility terms.
     fn visibility_solver(&self) -> SolverConfig {
         SolverConfig {
@@ -361,21 +465,29 @@ mod tests {
         }
     }
 
-    /// Candidates and their order do not depend on the thread count (bit for bit), and the
-    /// jobs are each proposal's J associations plus, for the best parent only and only with
-    /// the switch, the wide-gate re-association.
+    /// The paper's branching: every association, solved for every hypothesis.
+    fn unpruned(mut cfg: TrackerConfig) -> TrackerConfig {
+        cfg.branch_margin = f64::INFINITY;
+        cfg.collapse_duplicates = false;
+        cfg.recovery.wide_when_amiss = false;
+        cfg
+    }
+
+    /// Candidates and their order do not depend on the thread count (bit for bit), and
+    /// without pruning the jobs are each proposal's J associations plus, for the best parent
+    /// only and only with the switch, the wide-gate re-association.
     #[test]
     fn extension_is_the_same_for_any_thread_count_and_has_the_switched_jobs() {
         let frame = standing().1;
         for wide in [true, false] {
-            let mut cfg = TrackerConfig::default();
+            let mut cfg = unpruned(TrackerConfig::default());
             cfg.recovery.wide_reassociation = wide;
             let (states, j) = (cfg.states, cfg.hypotheses);
             let t = tracked_with(&frame, 4, cfg);
             let prev = t.trellis.last();
             let run = |threads: usize| {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-                pool.install(|| t.ctx.extend_all(prev, &frame, &t.monitor).0)
+                pool.install(|| t.ctx.extend_all(prev, &frame, &t.monitor, &mut Laps::default()).0)
             };
             let (one, two) = (run(1), run(2));
             assert_eq!(one.len(), two.len());
@@ -394,6 +506,51 @@ mod tests {
             for (i, c) in one.iter().filter(|c| c.rank.1 < j).enumerate() {
                 assert_eq!(c.rank, (i / j, i % j));
             }
+        }
+    }
+
+    /// Pruning only leaves jobs out: with the branching margin and collapsed duplicates every
+    /// candidate is, bit for bit, the unpruned run's candidate of the same rank; within a
+    /// margin of 0 each hypothesis tries one association; no two candidates share an
+    /// association from agreeing predictions; and the best candidate is the unpruned best.
+    #[test]
+    fn pruned_extension_is_a_subset_with_the_same_best() {
+        let frame = standing().1;
+        let mut cfg = TrackerConfig::default();
+        // Second solves and the wide-gate job depend on which candidates lead.
+        cfg.visibility_solve = false;
+        cfg.recovery.wide_reassociation = false;
+        cfg.recovery.limb_reacquisition = false;
+        for margin in [0.0, 10.0] {
+            let pruned = TrackerConfig {
+                branch_margin: margin,
+                ..cfg.clone()
+            };
+            let t = tracked_with(&frame, 4, pruned.clone());
+            let prev = t.trellis.last();
+            let got = t.ctx.extend_all(prev, &frame, &t.monitor, &mut Laps::default()).0;
+            let mut t_all = tracked_with(&frame, 4, pruned);
+            t_all.ctx.cfg = unpruned(cfg.clone());
+            let all = t_all.ctx.extend_all(prev, &frame, &t.monitor, &mut Laps::default()).0;
+            // Margin 0 leaves one association per hypothesis; 10 nats may leave all of them.
+            assert!(got.len() < all.len() || margin > 0.0, "{} vs {}", got.len(), all.len());
+            assert!(got.len() <= all.len());
+            for c in &got {
+                let twin = all.iter().find(|a| a.rank == c.rank).expect("same job unpruned");
+                assert_eq!((&twin.qpos, twin.log_prob.to_bits()), (&c.qpos, c.log_prob.to_bits()));
+                if margin == 0.0 && c.rank.1 < cfg.hypotheses {
+                    assert_eq!(c.rank.1, 0, "margin 0: the best association only");
+                }
+            }
+            let mut dq = vec![0.0; t.ctx.subject.nv];
+            for (a, x) in got.iter().enumerate() {
+                for y in &got[a + 1..] {
+                    let (px, py) = (x.predicted.as_ref().unwrap(), y.predicted.as_ref().unwrap());
+                    assert!(!(x.assoc == y.assoc && poses_agree(&t.ctx.subject, px, py, &mut dq)));
+                }
+            }
+            let (b, ball) = (best_candidate(got.iter()).unwrap(), best_candidate(all.iter()).unwrap());
+            assert_eq!(b.assoc, ball.assoc);
         }
     }
 }

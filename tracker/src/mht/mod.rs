@@ -27,6 +27,7 @@ use crate::association::CameraAssociation;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor, ProcessNoise};
 use crate::solver::{Observation, SolverPool};
+use crate::timing::Laps;
 use input::InputLog;
 use monitor::Monitor;
 use nalgebra::{DMatrix, Point2};
@@ -147,6 +148,8 @@ pub struct Tracker {
     monitor: Monitor,
     shape: ShapeFit,
     times: StageTimes,
+    /// Wall-clock per stage of [`Tracker::push`].
+    laps: Laps,
 }
 
 impl Tracker {
@@ -173,12 +176,13 @@ impl Tracker {
             cfg,
         };
         Tracker {
-            monitor: Monitor::new(&ctx.cfg.recovery),
+            monitor: Monitor::new(&ctx.cfg.recovery, dt),
             shape,
             ctx,
             trellis: Trellis::default(),
             input: InputLog::default(),
             times: StageTimes::default(),
+            laps: Laps::default(),
         }
     }
 
@@ -191,6 +195,12 @@ impl Tracker {
     /// Time spent so far per stage (seconds).
     pub fn stage_times(&self) -> StageTimes {
         self.times
+    }
+
+    /// Wall-clock time so far per stage of [`Tracker::push`] (they add up to the time spent
+    /// in it).
+    pub fn wall_times(&self) -> &Laps {
+        &self.laps
     }
 
     /// Gives back the subject (for writing results).
@@ -341,16 +351,19 @@ impl Tracker {
     /// Processes the next frame (one list of detections per camera, in the rig's order).
     /// Returns the fixed-lag output for frame k − L once k ≥ L.
     pub fn push(&mut self, frame: &[Vec<Point2<f64>>]) -> Option<FrameResult> {
+        self.laps.start();
         let frame = self.input.sanitise(&self.ctx.rig, frame);
+        self.laps.lap("input");
         if self.shape.wants_startup() && !self.trellis.last().iter().any(|n| n.qpos.is_some()) {
             self.startup_shape(&frame);
+            self.laps.lap("start-up");
         }
         let ctx = &self.ctx;
         let rec = &ctx.cfg.recovery;
         let prev = self.trellis.last();
         let tracking = prev.iter().any(|n| n.qpos.is_some());
         let (mut cands, top_check) = if tracking {
-            let (cands, check, times) = ctx.extend_all(prev, &frame, &self.monitor);
+            let (cands, check, times) = ctx.extend_all(prev, &frame, &self.monitor, &mut self.laps);
             self.times.add(&times);
             (cands, check)
         } else {
@@ -368,6 +381,7 @@ impl Tracker {
                 cands.extend(fresh);
             }
             self.monitor.refreshed();
+            self.laps.lap("limb refresh");
         }
         if !tracking || (rec.reinitialise && self.monitor.lost()) {
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
@@ -376,9 +390,16 @@ impl Tracker {
             let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
             cands.extend(ctx.initialise(&frame, base, parent, recent));
             self.monitor.restarted();
+            self.laps.lap("start-up");
         }
         let other_facing = rec.other_facing_slot.then_some(rec.other_facing_margin);
-        let nodes = select::select(&ctx.subject, cands, ctx.cfg.states.max(1), other_facing);
+        let nodes = select::select(
+            &ctx.subject,
+            cands,
+            ctx.cfg.states.max(1),
+            ctx.cfg.state_margin,
+            other_facing,
+        );
         let nodes = if nodes.is_empty() {
             // Nothing to track yet: every detection is a false alarm.
             vec![Node {
@@ -394,6 +415,7 @@ impl Tracker {
         } else {
             nodes
         };
+        self.laps.lap("select");
         let best = &nodes[0];
         let checks = best.qpos.as_deref().map(|q| {
             let total: usize = frame.iter().map(Vec::len).sum();
@@ -412,11 +434,15 @@ impl Tracker {
         }
         self.trellis.push(nodes);
         self.input.keep(frame);
+        self.laps.lap("monitor");
         let committed = self.trellis.committed_frame(self.ctx.cfg.lag);
         if let Some(f) = committed {
             self.offer_to_shape(f);
+            self.laps.lap("shape fit");
         }
-        committed.map(|f| self.path_result(f))
+        let out = committed.map(|f| self.path_result(f));
+        self.laps.lap("online output");
+        out
     }
 
     /// Offers committed frame `f` of the best path to the shape fit, and takes the rebuilt

@@ -2,9 +2,11 @@
 //! detections. Three counters decide recovery — frames running in which it explained too
 //! little (the subject was lost: re-initialise), frames running in which it left more
 //! detections unexplained than false alarms account for (a limb was lost: refresh it), and
-//! refreshes that did not help (lost after all) — and per limb, the frames running the best
-//! path left it suspect (re-acquire it on the second).
-use super::reacquire::LimbCheck;
+//! refreshes that did not help (lost after all) — and per marker, a CUSUM of the best path's
+//! evidence that it is lost (the limb checks' log-likelihood ratios, nats): a limb is suspect
+//! once one of its markers' sums passes [`RecoveryConfig::suspect_nats`] in a run of at least
+//! [`RecoveryConfig::suspect_min_s`] seconds (and a second frame).
+use super::reacquire::{poisson_at_least, LimbCheck};
 use crate::config::RecoveryConfig;
 
 /// The best path "explains too little" only in a frame with clearly more detections than
@@ -27,15 +29,23 @@ pub(super) struct Monitor {
     partial: usize,
     /// Limb refreshes since the best path last explained its detections.
     refreshes: usize,
-    /// Per limb, the consecutive frames the best path left it suspect.
-    suspect: Vec<usize>,
+    /// Per limb, per marker: the CUSUM S = max(0, S + ratio) and the frames of its current
+    /// run above 0.
+    suspect: Vec<Vec<(f64, usize)>>,
     lost_frames: usize,
     partial_frames: usize,
     max_refreshes: usize,
+    suspect_nats: f64,
+    /// Fewest frames a suspect run spans (from `suspect_min_s`, at least two).
+    suspect_frames: usize,
+    /// −ln of the chance (nats) of as many unexplained detections as the last frame left,
+    /// were they all false alarms.
+    unexplained_nats: f64,
 }
 
 impl Monitor {
-    pub(super) fn new(cfg: &RecoveryConfig) -> Monitor {
+    /// The monitor of a sequence at `dt` seconds per frame.
+    pub(super) fn new(cfg: &RecoveryConfig, dt: f64) -> Monitor {
         Monitor {
             poor: 0,
             partial: 0,
@@ -44,6 +54,10 @@ impl Monitor {
             lost_frames: cfg.lost_frames,
             partial_frames: cfg.partial_frames,
             max_refreshes: cfg.max_refreshes,
+            suspect_nats: cfg.suspect_nats,
+            // A frame stands for dt; the tolerance keeps 0.02 s at 100 fps two frames.
+            suspect_frames: ((cfg.suspect_min_s / dt - 1e-6).ceil() as usize).max(2),
+            unexplained_nats: 0.0,
         }
     }
 
@@ -54,23 +68,28 @@ impl Monitor {
             && (assigned as f64) < POOR_FRACTION * total as f64;
         self.poor = if poor { self.poor + 1 } else { 0 };
         // Two more unexplained detections than false alarms usually make, three frames running.
-        let partial = (total - assigned) as f64 >= expected_fa + PARTIAL_EXCESS;
+        let unexplained = total - assigned;
+        self.unexplained_nats = -poisson_at_least(expected_fa, unexplained).ln();
+        let partial = unexplained as f64 >= expected_fa + PARTIAL_EXCESS;
         self.partial = if partial { self.partial + 1 } else { 0 };
         if !partial {
             self.refreshes = 0;
         }
     }
 
-    /// Counts, per limb, the consecutive frames the best path left it suspect (`None`: the
-    /// best path has no pose, and nothing is suspect).
+    /// Runs, per marker, the CUSUM of the best path's limb checks (`None`: the best path has
+    /// no pose, and nothing is suspect).
     pub(super) fn suspects(&mut self, checks: Option<&[LimbCheck]>) {
         let Some(checks) = checks else {
             self.suspect.clear();
             return;
         };
-        self.suspect.resize(checks.len(), 0);
-        for (n, c) in self.suspect.iter_mut().zip(checks) {
-            *n = if c.suspect { *n + 1 } else { 0 };
+        self.suspect.resize(checks.len(), Vec::new());
+        for (runs, c) in self.suspect.iter_mut().zip(checks) {
+            runs.resize(c.evidence.len(), (0.0, 0));
+            for (run, e) in runs.iter_mut().zip(&c.evidence) {
+                *run = next(*run, *e);
+            }
         }
     }
 
@@ -103,19 +122,40 @@ impl Monitor {
         self.refreshes = 0;
     }
 
-    /// Whether limb `l` was suspect on the previous frame's best path.
-    pub(super) fn was_suspect(&self, l: usize) -> bool {
-        self.suspect.get(l).copied().unwrap_or(0) >= 1
+    /// Whether limb `l` is suspect given its `check` on this frame: for one of its markers
+    /// the CUSUM was already running, and with this frame's evidence it passes the threshold
+    /// in a run long enough.
+    pub(super) fn is_suspect(&self, l: usize, check: &LimbCheck) -> bool {
+        let Some(runs) = self.suspect.get(l) else {
+            return false;
+        };
+        runs.iter().zip(&check.evidence).any(|(&run, &e)| {
+            let (s, frames) = next(run, e);
+            run.1 >= 1 && frames >= self.suspect_frames && s >= self.suspect_nats
+        })
     }
+
+    /// Whether the last frame's best path left something amiss: more unexplained detections
+    /// than false alarms make but once in e^suspect_nats frames, or a marker whose CUSUM is
+    /// past `suspect_nats` (however short its run).
+    pub(super) fn anything_amiss(&self) -> bool {
+        self.unexplained_nats >= self.suspect_nats || self.suspect.iter().flatten().any(|r| r.0 >= self.suspect_nats)
+    }
+}
+
+/// One CUSUM step: the sum and its run's frames after evidence `e` (nats).
+fn next((s, frames): (f64, usize), e: f64) -> (f64, usize) {
+    let s = (s + e).max(0.0);
+    (s, if s > 0.0 { frames + 1 } else { 0 })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn check(suspect: bool) -> LimbCheck {
+    fn check(evidence: &[f64]) -> LimbCheck {
         LimbCheck {
-            suspect,
+            evidence: evidence.to_vec(),
             ..LimbCheck::default()
         }
     }
@@ -126,7 +166,7 @@ mod tests {
     #[test]
     fn counters_follow_a_scripted_sequence() {
         let cfg = RecoveryConfig::default();
-        let mut m = Monitor::new(&cfg);
+        let mut m = Monitor::new(&cfg, 0.01);
         let fa = 2.0;
         // Poor: fewer than 30% of 30 assigned (8 of 30); with few detections never poor.
         m.explained(30, 8, fa);
@@ -142,7 +182,7 @@ mod tests {
         m.explained(6, 0, fa);
         assert!(m.explaining(), "6 detections ≤ 2·2 + 3: too few to call poor");
         // Partial: 4 unexplained ≥ 2 + 2 — three running ask for a refresh.
-        let mut m = Monitor::new(&cfg);
+        let mut m = Monitor::new(&cfg, 0.01);
         for refresh in 1..=3 {
             m.explained(30, 26, fa);
             m.explained(30, 26, fa);
@@ -158,18 +198,48 @@ mod tests {
         assert!(!m.lost() && !m.wants_refresh());
     }
 
-    /// Suspect counters run per limb and reset when the limb is fine or the pose is gone.
+    /// The CUSUM runs per marker (evidence for "lost" adds, against takes away, never
+    /// below 0) and resets with the pose gone; a limb is suspect only when one marker's sum
+    /// was running before this frame, its run spans `suspect_min_s` and the sum passes
+    /// `suspect_nats`; "amiss" once any sum is past it or the unexplained detections are as
+    /// unlikely as false alarms.
     #[test]
-    fn suspects_count_frames_running_per_limb() {
-        let mut m = Monitor::new(&RecoveryConfig::default());
-        assert!(!m.was_suspect(0));
-        m.suspects(Some(&[check(true), check(false)]));
-        assert!(m.was_suspect(0) && !m.was_suspect(1));
-        m.suspects(Some(&[check(true), check(true)]));
-        assert_eq!(m.suspect, vec![2, 1]);
-        m.suspects(Some(&[check(false), check(true)]));
-        assert_eq!(m.suspect, vec![0, 2]);
+    fn cusum_per_marker_decides_suspects() {
+        let cfg = RecoveryConfig {
+            suspect_nats: 6.0,
+            suspect_min_s: 0.03,
+            ..RecoveryConfig::default()
+        };
+        // 100 fps: three frames span 0.03 s. Limb 0 has two markers, limb 1 one.
+        let mut m = Monitor::new(&cfg, 0.01);
+        m.suspects(Some(&[check(&[0.0, 0.0]), check(&[0.0])]));
+        assert!(
+            !m.is_suspect(0, &check(&[100.0, 0.0])),
+            "never on a first frame of a run"
+        );
+        m.suspects(Some(&[check(&[100.0, -3.0]), check(&[2.0])]));
+        assert!(!m.is_suspect(0, &check(&[1.0, 0.0])), "two frames span only 0.02 s");
+        m.suspects(Some(&[check(&[1.0, 2.0]), check(&[3.0])]));
+        assert_eq!(m.suspect[0], vec![(101.0, 2), (2.0, 1)]);
+        assert!(m.is_suspect(0, &check(&[-90.0, 0.0])), "101 − 90 ≥ 6 in a third frame");
+        assert!(!m.is_suspect(0, &check(&[-96.0, 3.0])), "marker 1: 2 + 3 < 6");
+        assert!(m.is_suspect(1, &check(&[1.0])), "2 + 3 + 1 ≥ 6");
+        assert!(!m.is_suspect(1, &check(&[0.5])));
+        assert!(m.anything_amiss());
+        m.suspects(Some(&[check(&[-200.0, -1.0]), check(&[-0.5])]));
+        assert_eq!(m.suspect[0], vec![(0.0, 0), (1.0, 2)]);
+        assert_eq!(m.suspect[1], vec![(4.5, 3)]);
+        assert!(!m.anything_amiss(), "every sum below 6");
+        // 30 detections, 2 false alarms expected: 6 unexplained are e^−4.1 rare, 8 e^−6.8.
+        m.explained(30, 24, 2.0);
+        assert!(!m.anything_amiss());
+        m.explained(30, 22, 2.0);
+        assert!(m.anything_amiss());
         m.suspects(None);
-        assert!(!m.was_suspect(1) && m.suspect.is_empty());
+        assert!(!m.is_suspect(1, &check(&[100.0])) && m.suspect.is_empty());
+        // 25 fps: 0.03 s is one frame, but a run needs two.
+        let mut m = Monitor::new(&cfg, 0.04);
+        m.suspects(Some(&[check(&[7.0])]));
+        assert!(m.is_suspect(0, &check(&[0.1])));
     }
 }

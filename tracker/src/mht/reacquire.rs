@@ -4,16 +4,27 @@
 //! more prior than one frame of likelihood repays, so the right path is never proposed, or is
 //! pruned at once. The motion model here is therefore a mixture — Gaussian, or with small
 //! probability e^−jump the limb is anywhere ([`crate::config::RecoveryConfig::limb_jump_cost`])
-//! — and a limb left *suspect* two frames running (a marker expected but missing, or an
-//! unexplained detection within its reach) is re-seeded and refined with wide gates on its own
-//! markers while the rest of the body stays put. The candidate pays the ordinary prior on every
+//! — and a limb left *suspect* is re-seeded and refined with wide gates on its own markers
+//! while the rest of the body stays put.
+//!
+//! Suspicion is a sequential test, not a trigger: with P_D = 0.95 over a few hundred
+//! marker–camera pairs some camera always misses some marker, so one miss says nothing. Each
+//! frame the check gives, per marker, the log-likelihood ratio (nats) of "lost" against
+//! "tracked" for what the best path leaves it. Tracked, camera c misses it with probability
+//! 1 − P_D(c); lost, the association finds it only by chance, with the same 1 − P_D(c) — so
+//! a miss adds ln(P_D/(1 − P_D)) (2.9 nats at 0.95) and a detection takes as much away, and
+//! the ratio is positive when the marker is missing in most of the cameras that expect it.
+//! Unexplained detections in the limb's reach add the ratio of "false alarms there plus one
+//! of the limb's detections" to "false alarms only" (Poisson). The monitor runs a CUSUM per
+//! marker, S = max(0, S + ratio); past [`crate::config::RecoveryConfig::suspect_nats`], over
+//! at least [`crate::config::RecoveryConfig::suspect_min_s`], the limb is re-acquired. The candidate pays the ordinary prior on every
 //! other dof plus the jump, so it wins only when it explains the detections clearly better, and
 //! a limb seen by one camera does not flip back and forth between its equally good depths.
 use super::expected::Spread;
 use super::monitor::Monitor;
 use super::scoring::{posterior, prior_cost};
 use super::{observations, Candidate, Context, Node};
-use crate::association::CameraAssociation;
+use crate::association::{CameraAssociation, MAX_DETECT_PROB, MIN_FALSE_ALARMS};
 use crate::solver::{Observation, PoseSolver, Prior};
 use nalgebra::Point2;
 use rayon::prelude::*;
@@ -53,8 +64,9 @@ pub(super) struct Target {
 /// How a candidate leaves each limb.
 #[derive(Clone, Debug, Default)]
 pub(super) struct LimbCheck {
-    /// Whether the limb is suspect.
-    pub suspect: bool,
+    /// Per marker of the limb (in the limb's order), the log-likelihood ratio (nats) of "lost"
+    /// against "tracked" of what the candidate leaves it.
+    pub evidence: Vec<f64>,
     /// The unexplained detections in its reach, nearest its markers' predictions first.
     pub targets: Vec<Target>,
 }
@@ -92,24 +104,38 @@ impl Context {
                     .fold(0.0, f64::max)
                     + REACH_SLACK;
                 let mut check = LimbCheck::default();
+                // Per marker, the misses' log-likelihood ratio over the cameras expecting it.
+                let mut evidence = vec![0.0; limb.markers.len()];
+                // Unexplained detections in reach, and the false alarms expected there.
+                let (mut unexplained, mut fa_in_reach) = (0usize, 0.0);
                 for (c, cam) in self.rig.cameras.iter().enumerate() {
                     let depth = cam.to_camera(&root).z;
                     let Some(root_uv) = cam.project(&root).filter(|_| depth > MIN_DEPTH) else {
                         continue;
                     };
                     let r_px = cam.fx * reach / depth;
-                    for &m in &limb.markers {
+                    let in_reach = |z: &Point2<f64>| (z - root_uv).norm() < r_px;
+                    fa_in_reach += self.cfg.association.false_alarms
+                        * (std::f64::consts::PI * r_px * r_px / self.areas[c]).min(1.0);
+                    unexplained += frame[c]
+                        .iter()
+                        .enumerate()
+                        .filter(|(q, z)| !explained[c][*q] && in_reach(z))
+                        .count();
+                    for (i, &m) in limb.markers.iter().enumerate() {
+                        let pd = preds[c].pd[m].min(MAX_DETECT_PROB);
+                        let expected = pd >= EXPECTED_PD;
+                        let weight = if expected { (pd / (1.0 - pd)).ln() } else { 0.0 };
                         if assoc[c][m].is_some() {
+                            evidence[i] -= weight;
                             continue;
                         }
-                        let expected = preds[c].pd[m] >= EXPECTED_PD;
-                        check.suspect |= expected;
+                        evidence[i] += weight;
                         let from = preds[c].uv[m].unwrap_or(root_uv);
                         for (q, z) in frame[c].iter().enumerate() {
                             // An expected marker that went missing may have been taken by
                             // another label: any detection in reach is a target then.
-                            if (expected || !explained[c][q]) && (z - root_uv).norm() < r_px {
-                                check.suspect |= !explained[c][q];
+                            if (expected || !explained[c][q]) && in_reach(z) {
                                 check.targets.push(Target {
                                     dist: (z - from).norm(),
                                     marker: m,
@@ -120,6 +146,10 @@ impl Context {
                         }
                     }
                 }
+                // Poisson: λ false alarms in reach, or λ + 1 with one of the limb's detections.
+                let lambda = fa_in_reach.max(MIN_FALSE_ALARMS);
+                let crowded = unexplained as f64 * (1.0 + 1.0 / lambda).ln() - 1.0;
+                check.evidence = evidence.into_iter().map(|e| e + crowded).collect();
                 check.targets.sort_by(|a, b| a.dist.total_cmp(&b.dist));
                 check
             })
@@ -148,7 +178,7 @@ impl Context {
         // (limb, seed kind): the A-pose limb, then aims at the nearest unexplained detections.
         let mut jobs: Vec<(usize, Option<Target>)> = Vec::new();
         for (l, check) in checks.iter().enumerate() {
-            if !(check.suspect && monitor.was_suspect(l)) {
+            if !monitor.is_suspect(l, check) {
                 continue;
             }
             jobs.push((l, None));
@@ -228,9 +258,58 @@ impl Context {
     }
 }
 
+/// P(N ≥ k) for N Poisson with mean `lambda`, summed over the upper terms (no cancellation
+/// when it is small).
+pub(super) fn poisson_at_least(lambda: f64, k: usize) -> f64 {
+    if k == 0 {
+        return 1.0;
+    }
+    if lambda <= 0.0 {
+        return f64::MIN_POSITIVE;
+    }
+    // ln of the k-th term, then the following ones by their ratio λ / j.
+    let ln_fact: f64 = (1..=k).map(|j| (j as f64).ln()).sum();
+    let mut term = (-lambda + k as f64 * lambda.ln() - ln_fact).exp();
+    let mut sum = 0.0;
+    let mut j = k;
+    while term > 1e-17 * sum || j < k + 1 {
+        sum += term;
+        j += 1;
+        term *= lambda / j as f64;
+        if j > k + 1000 {
+            break;
+        }
+    }
+    sum.clamp(f64::MIN_POSITIVE, 1.0)
+}
+
 #[cfg(test)]
 mod tests {
+    use super::poisson_at_least;
     use crate::mht::testutil::{standing, tracked};
+
+    /// The Poisson tail against 1 − CDF where that has no cancellation, and a tail far out
+    /// against its leading term's closed form.
+    #[test]
+    fn poisson_tail_matches_the_cdf() {
+        for &lambda in &[0.1, 0.8, 3.0, 12.0] {
+            let mut cdf = 0.0;
+            let mut pmf = (-lambda as f64).exp();
+            for k in 0..8usize {
+                let tail = 1.0 - cdf;
+                assert!(
+                    (poisson_at_least(lambda, k) - tail).abs() < 1e-12,
+                    "λ = {lambda}, k = {k}"
+                );
+                cdf += pmf;
+                pmf *= lambda / (k + 1) as f64;
+            }
+        }
+        // λ = 0.01, k = 10: e^−λ λ¹⁰/10! (1 + λ/11 + …).
+        let lead = (-0.01f64).exp() * 0.01f64.powi(10) / 3_628_800.0;
+        let got = poisson_at_least(0.01, 10);
+        assert!((got / lead - 1.0).abs() < 1.0e-3, "{got} vs {lead}");
+    }
 
     /// Recovery of a limb whose estimate went wrong (here, the wide-gate re-association of the
     /// best parent and the limb re-acquisition both propose the way back).
