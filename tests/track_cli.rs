@@ -38,7 +38,29 @@ fn track_writes_results_that_score_and_a_real_c3d_reader_opens() {
         "--seed",
         "2",
     ]));
+    let started = std::time::Instant::now();
     ok(&trellis(&["track", seq_s, "--out", res_s]));
+    let took = started.elapsed().as_secs_f64();
+    // summary.json's wall-clock by stage adds up to its ms_per_frame, which covers loading and
+    // writing too, and cannot exceed what the whole command took.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(res.join("summary.json")).unwrap()).unwrap();
+    let total = summary["ms_per_frame"].as_f64().unwrap();
+    let stages = summary["wall_ms_per_frame"].as_object().unwrap();
+    let sum: f64 = stages.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!(
+        (sum - total).abs() < 1e-9 * total,
+        "stages {sum} ms vs {total} ms per frame"
+    );
+    for stage in ["load", "start-up", "propose", "solve", "relabelling", "output"] {
+        assert!(stages.contains_key(stage), "no stage {stage}: {stages:?}");
+    }
+    let frames = summary["frames"].as_f64().unwrap();
+    assert!(
+        total * frames / 1e3 <= took,
+        "{} s claimed, {took} s taken",
+        total * frames / 1e3
+    );
     for f in [
         "labels.csv",
         "labels_online.csv",

@@ -61,6 +61,9 @@ impl Proposal {
     }
 }
 
+/// A hypothesis' prediction and where it puts every marker in every camera (camera-major).
+type Projected = (Vec<f64>, Vec<Option<Point2<f64>>>);
+
 /// A solve job of a proposal: association `j` solved from the prediction, or the best
 /// parent's wide-gate re-association.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -368,7 +371,7 @@ impl Context {
     fn predictions(&self, prev: &[Node]) -> Vec<Option<Vec<f64>>> {
         let s = &self.subject;
         let sigma = self.cfg.solver.sigma_px;
-        let projected: Vec<Option<(Vec<f64>, Vec<Option<Point2<f64>>>)>> = prev
+        let projected: Vec<Option<Projected>> = prev
             .par_iter()
             .map_init(
                 || self.pool.get(s),
@@ -516,9 +519,11 @@ mod tests {
     #[test]
     fn pruned_extension_is_a_subset_with_the_same_best() {
         let frame = standing().1;
-        let mut cfg = TrackerConfig::default();
-        // Second solves and the wide-gate job depend on which candidates lead.
-        cfg.visibility_solve = false;
+        // Second solves, the wide-gate job and re-acquisitions depend on which candidates lead.
+        let mut cfg = TrackerConfig {
+            visibility_solve: false,
+            ..TrackerConfig::default()
+        };
         cfg.recovery.wide_reassociation = false;
         cfg.recovery.limb_reacquisition = false;
         for margin in [0.0, 10.0] {

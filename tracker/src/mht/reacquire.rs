@@ -292,9 +292,9 @@ mod tests {
     /// against its leading term's closed form.
     #[test]
     fn poisson_tail_matches_the_cdf() {
-        for &lambda in &[0.1, 0.8, 3.0, 12.0] {
+        for &lambda in &[0.1f64, 0.8, 3.0, 12.0] {
             let mut cdf = 0.0;
-            let mut pmf = (-lambda as f64).exp();
+            let mut pmf = (-lambda).exp();
             for k in 0..8usize {
                 let tail = 1.0 - cdf;
                 assert!(
