@@ -376,6 +376,7 @@ pub fn run_tracker(seq: ObservedSequence, cfg: TrackerConfig, show_progress: boo
 fn track_to(args: &TrackArgs) -> Result<Summary> {
     args.validate()?;
     let (seqdir, out) = (&args.seqdir, &args.out);
+    let loading = std::time::Instant::now();
     // The detections are read, and the results written, frame by frame.
     let (mut seq, detections) = ObservedSequence::open(seqdir)?;
     if let Some(rig) = &args.rig {
@@ -388,13 +389,15 @@ fn track_to(args: &TrackArgs) -> Result<Summary> {
     let staging = StagedDir::new(out, "summary.json", "a tracking result folder")?;
     let writing = || format!("writing {}", out.display());
     let mut stream = ResultStream::create(staging.path(), &seq.subject, args.fill_gaps).with_context(writing)?;
+    let loading = loading.elapsed().as_secs_f64();
     let pb = progress_bar(seq.meta.frames, "tracking");
-    let run = match args.tracker {
+    let mut run = match args.tracker {
         TrackerKind::ThreeD => track_stream_3d(seq, detections, args.config_3d(), &mut stream, &|| pb.inc(1)),
         _ => track_stream(seq, detections, args.config(), WINDOW_S, &mut stream, &|| pb.inc(1)),
     }
     .with_context(writing)?;
     pb.finish_and_clear();
+    run.summary.add_wall("load", loading);
     for w in run.warnings.iter().take(5) {
         eprintln!("warning: {w}");
     }

@@ -187,6 +187,7 @@ impl ResultStream {
     /// Closes the CSV files and writes `pose.bvh`, `markers.c3d`, `subject.xml` (the body the
     /// poses are of) and `summary.json`.
     pub fn finish(self, subject: &Subject, fps: f64, summary: &Summary) -> Result<()> {
+        let started = std::time::Instant::now();
         let frames = self.labels.frames;
         self.labels.finish()?;
         self.online.finish()?;
@@ -239,7 +240,10 @@ impl ResultStream {
         bvh.finish()?;
         let _ = std::fs::remove_file(spill);
         write_atomic(&self.dir.join("subject.xml"), subject.xml.as_bytes())?;
-        let json = serde_json::to_string_pretty(summary).expect("summary serialises");
+        // The summary counts the finishing too (all but its own few bytes).
+        let mut summary = summary.clone();
+        summary.add_wall("output", started.elapsed().as_secs_f64());
+        let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
         write_atomic(&self.dir.join("summary.json"), json.as_bytes())
     }
 }

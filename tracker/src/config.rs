@@ -25,6 +25,26 @@ pub struct TrackerConfig {
     /// L: the fixed lag of the online output (frames): frame k − L is committed as frame k
     /// arrives.
     pub lag: usize,
+    /// Branching margin (nats): a hypothesis tries its j-th association only when that costs
+    /// (−log-likelihood at the prediction) at most this much more than its best, so J adapts
+    /// to the ambiguity — one association when the next is e^−margin as likely or less.
+    /// Infinite: always the J best (the paper).
+    pub branch_margin: f64,
+    /// Solve an association proposed by several hypotheses whose predictions agree (as
+    /// [`crate::mht`]'s selection would merge their candidates) only once, from the one whose
+    /// path and association score best, instead of solving each and merging after.
+    pub collapse_duplicates: bool,
+    /// Pruning margin (nats): a hypothesis more than this far behind the best path is
+    /// dropped, so I adapts too — a path e^−margin as likely as the best is not kept (the
+    /// other-facing slot keeps its own margin). Infinite: always the I best (the paper).
+    pub state_margin: f64,
+    /// Longest frame period (s) at which the studio pruning runs — the branching margin, the
+    /// collapsed duplicates, the sequential suspicion and the wide gates only when something
+    /// is amiss ([`TrackerConfig::at_frame_period`]). At 10 ms a frame the prediction is within
+    /// millimetres and the pruning only leaves out work; at 40–80 ms it misses by centimetres,
+    /// and the pruning cost the generalisation suite 1–6 points of detection accuracy at
+    /// 12.5 fps (docs/speed.md). 0 turns the pruning off, ∞ on at any rate.
+    pub pruning_max_period_s: f64,
     /// λ_FA and the χ² gate of the association.
     pub association: AssociationConfig,
     /// The pose solver: σ (px, which also forms Σ = σ² I in the association), iterations and
@@ -67,6 +87,11 @@ impl TrackerConfig {
             states,
             hypotheses,
             lag: 10,
+            branch_margin: 10.0,
+            collapse_duplicates: true,
+            state_margin: f64::INFINITY,
+            // 50 fps and faster.
+            pruning_max_period_s: 0.02,
             association: AssociationConfig::default(),
             solver: SolverConfig::default(),
             visibility: VisibilityModel::default(),
@@ -78,6 +103,21 @@ impl TrackerConfig {
         };
         cfg.set_hypotheses(states, hypotheses);
         cfg
+    }
+
+    /// The configuration a sequence at `fps` is tracked with: as it is when the frame period
+    /// is at most [`TrackerConfig::pruning_max_period_s`]; otherwise without the studio
+    /// pruning — every hypothesis tries its J best associations, each is solved, a limb is
+    /// suspect when a marker is missing in any camera expecting it (or an unexplained detection
+    /// lies in its reach) two frames running, and the wide gates run every frame.
+    pub fn at_frame_period(mut self, fps: f64) -> TrackerConfig {
+        if 1.0 / fps > self.pruning_max_period_s {
+            self.branch_margin = f64::INFINITY;
+            self.collapse_duplicates = false;
+            self.recovery.sequential_suspicion = false;
+            self.recovery.wide_when_amiss = false;
+        }
+        self
     }
 
     /// Sets I and J and the switches that depend on them (see
@@ -106,9 +146,9 @@ pub struct RecoveryConfig {
     /// solving alternated with shrinking spreads from its prediction), so a limb that drifted
     /// out of its gates can find its detections again.
     pub wide_reassociation: bool,
-    /// Limbs that the best candidate leaves suspect (a marker expected but missing, or an
-    /// unexplained detection in reach) for a second frame are re-seeded and refined on their
-    /// own, paying [`RecoveryConfig::limb_jump_cost`].
+    /// Limbs that the best candidate leaves suspect (by [`RecoveryConfig::suspect_nats`] of
+    /// evidence that a marker is lost) are re-seeded and refined on their own, paying
+    /// [`RecoveryConfig::limb_jump_cost`].
     pub limb_reacquisition: bool,
     /// When the best path leaves more detections unexplained than false alarms account for,
     /// [`RecoveryConfig::partial_s`] running, its best candidate is re-seeded (as it is,
@@ -144,6 +184,23 @@ pub struct RecoveryConfig {
     /// How long (s) a frame must run with too many unexplained detections before a limb
     /// refresh (whole frames, at least one).
     pub partial_s: f64,
+    /// Suspicion as a sequential test (the per-marker CUSUM below) rather than the trigger
+    /// "a marker missing in any camera expecting it, or an unexplained detection in reach, two
+    /// frames running" — which with P_D = 0.95 over a few hundred marker–camera pairs fires on
+    /// nearly every limb every frame.
+    pub sequential_suspicion: bool,
+    /// Threshold (nats) of the per-marker CUSUM of the log-likelihood ratio "lost" against
+    /// "tracked" (misses in the cameras expecting the marker, unexplained detections in its
+    /// limb's reach) past which the limb is suspect and re-acquired: ln 1000, evidence a
+    /// thousand to one.
+    pub suspect_nats: f64,
+    /// Shortest time (s) a marker's run of evidence must span before its limb is suspect (and
+    /// never less than two frames): one bad frame is not a lost limb.
+    pub suspect_min_s: f64,
+    /// Run the wide-gate re-association only when the previous frame's best path left
+    /// something amiss — a limb's run of surprise, or its unexplained detections as false
+    /// alarms, past [`RecoveryConfig::suspect_nats`] — instead of every frame.
+    pub wide_when_amiss: bool,
     /// Limb refreshes without the best path explaining its detections again before the subject
     /// counts as lost.
     pub max_refreshes: usize,
@@ -174,6 +231,10 @@ impl Default for RecoveryConfig {
             // Three frames at the paper's 25 fps.
             lost_s: 0.12,
             partial_s: 0.12,
+            sequential_suspicion: true,
+            suspect_nats: 6.9,
+            suspect_min_s: 0.02,
+            wide_when_amiss: true,
             max_refreshes: 3,
         }
     }
@@ -226,6 +287,47 @@ impl Default for ShapeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The studio pruning stays at 50 fps and faster and goes below (20 ms is the default
+    /// limit); at ∞ it stays at any rate, at 0 it goes at every rate; nothing else changes.
+    #[test]
+    fn pruning_follows_the_frame_period() {
+        let pruned = |c: &TrackerConfig| {
+            (
+                c.branch_margin.is_finite(),
+                c.collapse_duplicates,
+                c.recovery.sequential_suspicion,
+                c.recovery.wide_when_amiss,
+            )
+        };
+        let d = TrackerConfig::default();
+        assert_eq!(pruned(&d), (true, true, true, true));
+        for (fps, on) in [
+            (200.0, true),
+            (100.0, true),
+            (50.0, true),
+            (49.0, false),
+            (25.0, false),
+            (12.5, false),
+        ] {
+            let c = d.clone().at_frame_period(fps);
+            assert_eq!(pruned(&c), (on, on, on, on), "{fps} fps");
+            assert_eq!(
+                (c.states, c.hypotheses, c.recovery.birth_cost),
+                (8, 4, d.recovery.birth_cost)
+            );
+        }
+        let always = TrackerConfig {
+            pruning_max_period_s: f64::INFINITY,
+            ..d.clone()
+        };
+        assert_eq!(pruned(&always.at_frame_period(1.0)), (true, true, true, true));
+        let never = TrackerConfig {
+            pruning_max_period_s: 0.0,
+            ..d
+        };
+        assert_eq!(pruned(&never.at_frame_period(1000.0)), (false, false, false, false));
+    }
 
     /// The switches follow I and J exactly as the tracker's old implicit tests did
     /// (`hypotheses > 1`: wide re-association, limb re-acquisition; `states > 1`: the

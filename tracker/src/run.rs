@@ -3,6 +3,7 @@
 //! every frame through the 3D-first labeller ([`track_sequence_3d`]).
 use crate::labeller3d::{Labeller3d, Labeller3dConfig};
 use crate::mht::{Tracker, TrackerConfig};
+use crate::timing::Laps;
 use nalgebra::Point2;
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -56,12 +57,16 @@ pub fn track_sequence_with(
         }
         progress();
     }
-    let elapsed = t.elapsed().as_secs_f64();
     inspect(&tracker);
+    let relabelling = Instant::now();
     let best = tracker.best_path();
     online.extend(best.iter().skip(online.len()).cloned());
+    let relabelling = relabelling.elapsed().as_secs_f64();
+    let elapsed = t.elapsed().as_secs_f64();
     warnings.extend(tracker.warnings());
-    let summary = mht_summary(&tracker, meta.frames, meta.fps, elapsed, warnings.len());
+    let mut outside = Laps::default();
+    outside.add("relabelling", relabelling);
+    let summary = mht_summary(&tracker, meta.frames, meta.fps, elapsed, warnings.len(), &outside);
     TrackRun {
         best,
         online,
@@ -149,19 +154,28 @@ pub fn track_stream(
     let mut undecided: VecDeque<Vec<Vec<Point2<f64>>>> = VecDeque::new();
     let mut online = 0;
     let t = Instant::now();
+    // Reading, writing and the final relabelling are timed around the tracker's own laps;
+    // the progress bar falls to `other`.
+    let mut outside = Laps::default();
+    outside.start();
     for frame in detections {
         let frame = frame?;
-        if let Some(r) = tracker.push(&frame.cameras) {
+        outside.lap("read");
+        let pushed = tracker.push(&frame.cameras);
+        outside.start();
+        if let Some(r) = pushed {
             out.online(&r)?;
             online += 1;
         }
         undecided.push_back(frame.cameras);
         write_decided(&mut tracker, &rig, out, &mut undecided, &mut recent, lag + 1)?;
+        outside.lap("write");
         progress();
+        outside.start();
     }
-    let elapsed = t.elapsed().as_secs_f64();
     let first_rest = out.frames();
     let rest = tracker.rest_of_best_path();
+    outside.lap("relabelling");
     {
         let mut data = tracker.subject().data();
         for (r, dets) in rest.iter().zip(&undecided) {
@@ -178,6 +192,8 @@ pub fn track_stream(
             }
         }
     }
+    outside.lap("write");
+    let elapsed = t.elapsed().as_secs_f64();
     warnings.extend(tracker.warnings());
     let summary = mht_summary(
         &tracker,
@@ -185,6 +201,7 @@ pub fn track_stream(
         meta.fps,
         elapsed,
         warned_in + tracker.warning_count(),
+        &outside,
     );
     Ok(StreamRun {
         summary,
@@ -259,11 +276,11 @@ pub fn track_stream_3d(
 
 /// summary.json of an MHT run of `frames` frames at `fps` that took `elapsed` s: ms per frame,
 /// I and J, the stages' CPU time per frame, the warnings counted and the fitted subject.
-fn mht_summary(tracker: &Tracker, frames: usize, fps: f64, elapsed: f64, warnings: usize) -> Summary {
+fn mht_summary(tracker: &Tracker, frames: usize, fps: f64, elapsed: f64, warnings: usize, outside: &Laps) -> Summary {
     let (stage, n) = (tracker.stage_times(), frames.max(1) as f64);
-    Summary {
+    let mut summary = Summary {
         frames,
-        ms_per_frame: 1e3 * elapsed / n,
+        ms_per_frame: 0.0,
         states: tracker.config().states,
         hypotheses: tracker.config().hypotheses,
         fps,
@@ -277,7 +294,16 @@ fn mht_summary(tracker: &Tracker, frames: usize, fps: f64, elapsed: f64, warning
         .collect(),
         warnings,
         subject: tracker.subject_report(),
+        wall_ms_per_frame: Default::default(),
+    };
+    // The wall-clock by stage: the tracker's own laps, those timed around it (reading,
+    // writing, relabelling), and what none holds (the progress bar) as `other`.
+    let (inside, outside_total) = (tracker.wall_times(), outside.total());
+    for (k, v) in inside.secs().iter().chain(outside.secs()) {
+        summary.add_wall(k, *v);
     }
+    summary.add_wall("other", (elapsed - inside.total() - outside_total).max(0.0));
+    summary
 }
 
 /// [`mht_summary`] for the 3D-first labeller: `states` = `hypotheses` = 0 (it keeps none).
@@ -299,6 +325,7 @@ fn labeller_summary(labeller: &Labeller3d, frames: usize, fps: f64, elapsed: f64
         .into_iter()
         .map(|(k, v)| (k.to_string(), 1e3 * v / n))
         .collect(),
+        wall_ms_per_frame: [("labelling".to_string(), 1e3 * elapsed / n)].into_iter().collect(),
         warnings,
         subject: labeller.subject_report(),
     }

@@ -27,6 +27,7 @@ use crate::association::CameraAssociation;
 use crate::limbs::{limbs, Limb};
 use crate::predict::{ConstantVelocity, Predictor, ProcessNoise};
 use crate::solver::{Observation, SolverPool};
+use crate::timing::Laps;
 use input::InputLog;
 use monitor::Monitor;
 use nalgebra::{DMatrix, Point2};
@@ -150,6 +151,8 @@ pub struct Tracker {
     monitor: Monitor,
     shape: ShapeFit,
     times: StageTimes,
+    /// Wall-clock per stage of [`Tracker::push`].
+    laps: Laps,
     /// With [`Tracker::with_window`]: the most frames held, and what was decided.
     window: Option<Window>,
 }
@@ -170,7 +173,10 @@ struct Window {
 
 impl Tracker {
     /// A tracker of `subject` seen by `rig` at `fps` frames per second.
+    /// The pruning `cfg` asks for runs only at the frame rates it allows
+    /// ([`TrackerConfig::at_frame_period`]).
     pub fn new(subject: Subject, rig: Rig, cfg: TrackerConfig, fps: f64) -> Tracker {
+        let cfg = cfg.at_frame_period(fps);
         let dt = 1.0 / fps;
         let mut shape_cfg = cfg.shape;
         shape_cfg.fit.sigma_px = cfg.solver.sigma_px;
@@ -200,6 +206,7 @@ impl Tracker {
             input: InputLog::default(),
             times: StageTimes::default(),
             window: None,
+            laps: Laps::default(),
         }
     }
 
@@ -312,6 +319,12 @@ impl Tracker {
     /// Time spent so far per stage (seconds).
     pub fn stage_times(&self) -> StageTimes {
         self.times
+    }
+
+    /// Wall-clock time so far per stage of [`Tracker::push`] (they add up to the time spent
+    /// in it).
+    pub fn wall_times(&self) -> &Laps {
+        &self.laps
     }
 
     /// Gives back the subject (for writing results).
@@ -467,16 +480,19 @@ impl Tracker {
     /// Processes the next frame (one list of detections per camera, in the rig's order).
     /// Returns the fixed-lag output for frame k − L once k ≥ L.
     pub fn push(&mut self, frame: &[Vec<Point2<f64>>]) -> Option<FrameResult> {
+        self.laps.start();
         let frame = self.input.sanitise(&self.ctx.rig, frame);
+        self.laps.lap("input");
         if self.shape.wants_startup() && !self.trellis.last().iter().any(|n| n.qpos.is_some()) {
             self.startup_shape(&frame);
+            self.laps.lap("start-up");
         }
         let ctx = &self.ctx;
         let rec = &ctx.cfg.recovery;
         let prev = self.trellis.last();
         let tracking = prev.iter().any(|n| n.qpos.is_some());
         let (mut cands, top_check) = if tracking {
-            let (cands, check, times) = ctx.extend_all(prev, &frame, &self.monitor);
+            let (cands, check, times) = ctx.extend_all(prev, &frame, &self.monitor, &mut self.laps);
             self.times.add(&times);
             (cands, check)
         } else {
@@ -494,6 +510,7 @@ impl Tracker {
                 cands.extend(fresh);
             }
             self.monitor.refreshed();
+            self.laps.lap("limb refresh");
         }
         let lost = rec.reinitialise && self.monitor.lost();
         if !tracking || lost || (rec.reinitialise && self.monitor.wants_birth()) {
@@ -510,9 +527,16 @@ impl Tracker {
                 // The loss counters run on: a periodic start does not mean the path explains.
                 self.monitor.born();
             }
+            self.laps.lap("start-up");
         }
         let other_facing = rec.other_facing_slot.then_some(rec.other_facing_margin);
-        let nodes = select::select(&ctx.subject, cands, ctx.cfg.states.max(1), other_facing);
+        let nodes = select::select(
+            &ctx.subject,
+            cands,
+            ctx.cfg.states.max(1),
+            ctx.cfg.state_margin,
+            other_facing,
+        );
         let nodes = if nodes.is_empty() {
             // Nothing to track yet: every detection is a false alarm.
             vec![Node {
@@ -528,6 +552,7 @@ impl Tracker {
         } else {
             nodes
         };
+        self.laps.lap("select");
         let best = &nodes[0];
         let checks = best.qpos.as_deref().map(|q| {
             let total: usize = frame.iter().map(Vec::len).sum();
@@ -546,12 +571,16 @@ impl Tracker {
         }
         self.trellis.push(nodes);
         self.input.keep(frame);
+        self.laps.lap("monitor");
         let committed = self.trellis.committed_frame(self.ctx.cfg.lag);
         if let Some(f) = committed {
             self.offer_to_shape(f);
+            self.laps.lap("shape fit");
         }
         let online = committed.map(|f| self.path_result(f));
+        self.laps.lap("online output");
         self.decide();
+        self.laps.lap("relabelling");
         online
     }
 
