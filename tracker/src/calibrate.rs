@@ -20,6 +20,7 @@
 //! body. Parameters the frames do not constrain stay at the prior's mean.
 use crate::solver::{Observation, PoseSolver, Prior, SolverConfig};
 use nalgebra::{DMatrix, DVector, Vector3};
+use rayon::prelude::*;
 use trellis_model::{Rig, Subject};
 
 /// How the body may differ from the nominal model, and how the fit runs.
@@ -455,6 +456,17 @@ fn robust_cost(r: &[f64], theta: &DVector<f64>, sd: &DVector<f64>, k: f64) -> f6
         .sum::<f64>()
 }
 
+/// One frame's share of the reduced shape system in [`joint_step`]: its data terms, its
+/// Schur complement, and A⁻¹B, A⁻¹g to recover its pose step.
+struct FrameBlock {
+    h_data: DMatrix<f64>,
+    g_data: DVector<f64>,
+    h_schur: DMatrix<f64>,
+    g_schur: DVector<f64>,
+    ainv_b: DMatrix<f64>,
+    ainv_g: DVector<f64>,
+}
+
 /// One Gauss–Newton step of shape and poses together (a bundle adjustment whose "cameras" are
 /// the frames' poses): Jacobians by finite differences — a rebuilt model per scale or segment
 /// parameter, one per axis for all marker offsets at once (each offset moves only its own
@@ -479,32 +491,38 @@ fn joint_step(
     let r0 = residuals(&subject, rig, samples, cfg.sigma_px);
     let w = huber(&r0, cfg.huber_sigma);
     let m = r0.len();
-    // Shape Jacobian (all rows).
+    // Shape Jacobian (all rows): one rebuilt model per scale or segment parameter, one per
+    // axis for every marker offset at once — built in parallel, filled in order.
     let mut jt = DMatrix::zeros(m, n);
     let nseg = 1 + layout.segments.len();
-    for p in 0..nseg {
-        let mut t = theta.clone();
-        t[p] += h;
-        let r = eval(&t, samples);
-        for i in 0..m {
-            jt[(i, p)] = (r[i] - r0[i]) / h;
-        }
-    }
     let marker_of_row: Vec<usize> = samples
         .iter()
         .flat_map(|s| s.obs.iter().flat_map(|o| [o.marker, o.marker]))
         .collect();
-    for a in 0..3 {
-        let mut t = theta.clone();
-        for k in 0..layout.markers {
-            t[nseg + 3 * k + a] += h;
-        }
-        let r = eval(&t, samples);
+    let moved: Vec<Vec<f64>> = (0..nseg + 3)
+        .into_par_iter()
+        .map(|p| {
+            let mut t = theta.clone();
+            if p < nseg {
+                t[p] += h;
+            } else {
+                (0..layout.markers).for_each(|k| t[nseg + 3 * k + p - nseg] += h);
+            }
+            eval(&t, samples)
+        })
+        .collect();
+    for (p, r) in moved.iter().enumerate() {
         for i in 0..m {
-            jt[(i, nseg + 3 * marker_of_row[i] + a)] = (r[i] - r0[i]) / h;
+            let col = if p < nseg {
+                p
+            } else {
+                nseg + 3 * marker_of_row[i] + p - nseg
+            };
+            jt[(i, col)] = (r[i] - r0[i]) / h;
         }
     }
-    // Reduced system over the shape, with every frame's pose eliminated.
+    // Reduced system over the shape, with every frame's pose eliminated: each frame's blocks
+    // in parallel, summed in frame order (the same sums as one thread would make).
     let nv = subject.nv;
     let mut hred = DMatrix::zeros(n, n);
     let mut gred = DVector::zeros(n);
@@ -513,51 +531,72 @@ fn joint_step(
         hred[(p, p)] += info;
         gred[p] += info * theta[p];
     }
-    let mut frame_blocks = Vec::with_capacity(samples.len());
-    let mut row = 0;
-    for s in samples.iter() {
-        let rows = 2 * s.obs.len();
-        let one = std::slice::from_ref(s);
-        // Pose Jacobian of this frame by tangent finite differences.
-        let mut jq = DMatrix::zeros(rows, nv);
-        for d in 0..nv {
-            let mut dq = vec![0.0; nv];
-            dq[d] = h;
-            let mut q = s.qpos.clone();
-            subject.integrate(&mut q, &dq);
-            let moved = Sample {
-                qpos: q,
-                obs: s.obs.clone(),
-            };
-            let r = residuals(&subject, rig, std::slice::from_ref(&moved), cfg.sigma_px);
-            for i in 0..rows {
-                jq[(i, d)] = (r[i] - r0[row + i]) / h;
+    let first_rows: Vec<usize> = samples
+        .iter()
+        .scan(0, |row, s| {
+            let first = *row;
+            *row += 2 * s.obs.len();
+            Some(first)
+        })
+        .collect();
+    let blocks: Vec<Option<FrameBlock>> = samples
+        .par_iter()
+        .zip(&first_rows)
+        .map(|(s, &row)| {
+            let rows = 2 * s.obs.len();
+            // Pose Jacobian of this frame by tangent finite differences.
+            let mut jq = DMatrix::zeros(rows, nv);
+            for d in 0..nv {
+                let mut dq = vec![0.0; nv];
+                dq[d] = h;
+                let mut q = s.qpos.clone();
+                subject.integrate(&mut q, &dq);
+                let moved = Sample {
+                    qpos: q,
+                    obs: s.obs.clone(),
+                };
+                let r = residuals(&subject, rig, std::slice::from_ref(&moved), cfg.sigma_px);
+                for i in 0..rows {
+                    jq[(i, d)] = (r[i] - r0[row + i]) / h;
+                }
             }
-        }
-        let _ = one;
-        let wf = DVector::from_column_slice(&w[row..row + rows]);
-        let rf = DVector::from_column_slice(&r0[row..row + rows]);
-        let jtf = jt.rows(row, rows);
-        let wjq = DMatrix::from_fn(rows, nv, |i, j| wf[i] * jq[(i, j)]);
-        let mut a = jq.transpose() * &wjq;
-        for d in 0..nv {
-            // A little damping keeps unseen dofs (no detection moves them) invertible.
-            a[(d, d)] += 1e-6 + 1e-3 * a[(d, d)];
-        }
-        let b = wjq.transpose() * jtf; // nv × n
-        let g = wjq.transpose() * &rf; // nv
-        let wr = rf.component_mul(&wf);
-        hred += jtf.transpose() * DMatrix::from_fn(rows, n, |i, j| wf[i] * jtf[(i, j)]);
-        gred += jtf.transpose() * &wr;
-        let Some(chol) = a.cholesky() else {
+            let wf = DVector::from_column_slice(&w[row..row + rows]);
+            let rf = DVector::from_column_slice(&r0[row..row + rows]);
+            let jtf = jt.rows(row, rows);
+            let wjq = DMatrix::from_fn(rows, nv, |i, j| wf[i] * jq[(i, j)]);
+            let mut a = jq.transpose() * &wjq;
+            for d in 0..nv {
+                // A little damping keeps unseen dofs (no detection moves them) invertible.
+                a[(d, d)] += 1e-6 + 1e-3 * a[(d, d)];
+            }
+            let b = wjq.transpose() * jtf; // nv × n
+            let g = wjq.transpose() * &rf; // nv
+            let wr = rf.component_mul(&wf);
+            let h_data = jtf.transpose() * DMatrix::from_fn(rows, n, |i, j| wf[i] * jtf[(i, j)]);
+            let g_data = jtf.transpose() * &wr;
+            let chol = a.cholesky()?;
+            let ainv_b = chol.solve(&b);
+            let ainv_g = chol.solve(&g);
+            Some(FrameBlock {
+                h_schur: b.transpose() * &ainv_b,
+                g_schur: b.transpose() * &ainv_g,
+                h_data,
+                g_data,
+                ainv_b,
+                ainv_g,
+            })
+        })
+        .collect();
+    let mut frame_blocks = Vec::with_capacity(samples.len());
+    for block in blocks {
+        let Some(f) = block else {
             return (false, None);
         };
-        let ainv_b = chol.solve(&b);
-        let ainv_g = chol.solve(&g);
-        hred -= b.transpose() * &ainv_b;
-        gred -= b.transpose() * &ainv_g;
-        frame_blocks.push((ainv_b, ainv_g));
-        row += rows;
+        hred += &f.h_data;
+        gred += &f.g_data;
+        hred -= &f.h_schur;
+        gred -= &f.g_schur;
+        frame_blocks.push((f.ainv_b, f.ainv_g));
     }
     let Some(dtheta) = hred.clone().cholesky().map(|c| -c.solve(&gred)) else {
         return (false, None);

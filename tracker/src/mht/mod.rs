@@ -33,6 +33,7 @@ use monitor::Monitor;
 use nalgebra::{DMatrix, Point2};
 use rayon::prelude::*;
 use shape::ShapeFit;
+use smooth::RelabelKey;
 use trellis::Node;
 use trellis_model::camera::Camera;
 use trellis_model::rig::Rig;
@@ -155,6 +156,11 @@ pub struct Tracker {
     laps: Laps,
     /// With [`Tracker::with_window`]: the most frames held, and what was decided.
     window: Option<Window>,
+    /// Bumped whenever the body is replaced (a [`RelabelKey`] names the body by it).
+    subject_generation: usize,
+    /// Frames relabelled for the fixed-lag output or decided, for reuse
+    /// ([`Tracker::smoothed_again`]).
+    relabelled: std::collections::HashMap<usize, (RelabelKey, FrameResult)>,
 }
 
 /// The fixed window of [`Tracker::with_window`]: frames of the best path that no later frame
@@ -206,6 +212,8 @@ impl Tracker {
             input: InputLog::default(),
             times: StageTimes::default(),
             window: None,
+            subject_generation: 0,
+            relabelled: Default::default(),
             laps: Laps::default(),
         }
     }
@@ -250,7 +258,7 @@ impl Tracker {
             .into_par_iter()
             .map_init(
                 || self.ctx.pool.get(&self.ctx.subject),
-                |solver, k| self.smoothed(solver, k, &|f| idx[f - from]),
+                |solver, k| self.smoothed_again(solver, k, &|f| idx[f - from]).1,
             )
             .collect()
     }
@@ -292,12 +300,15 @@ impl Tracker {
             let from = next.saturating_sub(1).max(self.trellis.first());
             let idx = self.trellis.path_to(f, node, from);
             let mut solver = self.ctx.pool.get(&self.ctx.subject);
-            let decided: Vec<FrameResult> = (next..upto)
-                .map(|k| self.smoothed(&mut solver, k, &|j| idx[j - from]))
+            let decided: Vec<(RelabelKey, FrameResult)> = (next..upto)
+                .map(|k| self.smoothed_again(&mut solver, k, &|j| idx[j - from]))
                 .collect();
             drop(solver);
             let w = self.window.as_mut().expect("checked");
-            w.decided.extend(decided);
+            for (k, (key, r)) in (next..upto).zip(decided) {
+                w.decided.push(r.clone());
+                self.relabelled.insert(k, (key, r));
+            }
             w.next = upto;
             w.forced += if forced { upto - next } else { 0 };
         }
@@ -308,6 +319,7 @@ impl Tracker {
             .min((last + 1).saturating_sub(self.ctx.cfg.lag + 1));
         self.trellis.drop_before(keep);
         self.input.drop_before(keep);
+        self.relabelled.retain(|&k, _| k >= keep);
     }
 
     /// Replaces the constant-velocity predictor.
@@ -407,6 +419,7 @@ impl Tracker {
         self.ctx.twin = startup::twins(&subject);
         self.ctx.limbs = limbs(&subject);
         self.ctx.subject = subject;
+        self.subject_generation += 1;
         // Pooled solvers hold MuJoCo data of the old body.
         self.ctx.pool = SolverPool::default();
     }
@@ -608,11 +621,15 @@ impl Tracker {
 
     /// Result of frame `f` along the path of the current best hypothesis (walked back only to
     /// frame f − 1).
-    fn path_result(&self, f: usize) -> FrameResult {
+    fn path_result(&mut self, f: usize) -> FrameResult {
         let first = f.saturating_sub(1);
         let path = self.trellis.best_path_from(first);
-        let mut solver = self.ctx.pool.get(&self.ctx.subject);
-        self.smoothed(&mut solver, f, &|k| path[k - first])
+        let (key, result) = {
+            let mut solver = self.ctx.pool.get(&self.ctx.subject);
+            self.smoothed_again(&mut solver, f, &|k| path[k - first])
+        };
+        self.relabelled.insert(f, (key, result.clone()));
+        result
     }
 
     /// The public view of a node of frame `k`.
@@ -647,7 +664,7 @@ impl Tracker {
             .into_par_iter()
             .map_init(
                 || self.ctx.pool.get(&self.ctx.subject),
-                |solver, k| self.smoothed(solver, k, &|f| idx[f]),
+                |solver, k| self.smoothed_again(solver, k, &|f| idx[f]).1,
             )
             .collect()
     }

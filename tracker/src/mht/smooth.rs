@@ -23,7 +23,52 @@ const MID_SPREAD: f64 = 0.02;
 /// Fewest associations tried around the midpoint (J if more).
 const MIN_ASSOCIATIONS: usize = 2;
 
+/// What frame k's relabelling depends on besides its detections: the body (its generation and
+/// spread), the node's pose and labels, and its neighbours' poses on the path (absent where
+/// the frame is not smoothed). Equal keys give equal results, so a frame is relabelled once whether it
+/// is the fixed-lag output's, decided in the window, or read with the best path.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct RelabelKey {
+    body: (usize, u64),
+    before: Option<Vec<f64>>,
+    node: Option<Vec<f64>>,
+    assoc: Vec<CameraAssociation>,
+    after: Option<Vec<f64>>,
+}
+
 impl Tracker {
+    /// The [`RelabelKey`] of frame `k` on the path `idx`.
+    pub(super) fn relabel_key(&self, k: usize, idx: &dyn Fn(usize) -> usize) -> RelabelKey {
+        let node = &self.trellis.frame(k)[idx(k)];
+        let smoothed = self.ctx.cfg.smoothing && k > 0 && k + 1 < self.trellis.len();
+        let pose = |f: usize| smoothed.then(|| self.trellis.frame(f)[idx(f)].qpos.clone()).flatten();
+        RelabelKey {
+            body: (self.subject_generation, self.ctx.body_sd_m.to_bits()),
+            before: pose(k.wrapping_sub(1)),
+            node: node.qpos.clone(),
+            assoc: node.assoc.clone(),
+            after: pose(k + 1),
+        }
+    }
+
+    /// [`Tracker::smoothed`], with its [`RelabelKey`]: taken from an earlier relabelling of
+    /// the frame (for the fixed-lag output, or deciding it) made with the same key.
+    pub(super) fn smoothed_again(
+        &self,
+        solver: &mut PoseSolver,
+        k: usize,
+        idx: &dyn Fn(usize) -> usize,
+    ) -> (RelabelKey, FrameResult) {
+        let key = self.relabel_key(k, idx);
+        match self.relabelled.get(&k) {
+            Some((known, r)) if *known == key => (key, r.clone()),
+            _ => {
+                let r = self.smoothed(solver, k, idx);
+                (key, r)
+            }
+        }
+    }
+
     /// Frame `k` of the path `idx` (node indices, by frame), relabelled between its
     /// neighbours on the path where that explains it better (with smoothing on).
     pub(super) fn smoothed(&self, solver: &mut PoseSolver, k: usize, idx: &dyn Fn(usize) -> usize) -> FrameResult {
