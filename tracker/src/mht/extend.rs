@@ -520,8 +520,10 @@ mod tests {
     fn pruned_extension_is_a_subset_with_the_same_best() {
         let frame = standing().1;
         // Second solves, the wide-gate job and re-acquisitions depend on which candidates lead.
+        // The test tracker runs at 25 fps: the pruning is asked for at any frame period.
         let mut cfg = TrackerConfig {
             visibility_solve: false,
+            pruning_max_period_s: f64::INFINITY,
             ..TrackerConfig::default()
         };
         cfg.recovery.wide_reassociation = false;
