@@ -426,14 +426,17 @@ pub fn fit_shape(
 /// Each sample's pose solved for `subject`, from its current pose, with a weak prior there so
 /// a frame with few detections cannot wander.
 fn solve_poses(subject: &Subject, rig: &Rig, samples: &mut [Sample], cfg: &SolverConfig) {
-    let mut solver = PoseSolver::new(subject);
     let std: Vec<f64> = (0..subject.nv).map(|d| if d < 3 { 0.5 } else { 1.0 }).collect();
-    for s in samples.iter_mut() {
-        let prior = Prior::diagonal(s.qpos.clone(), &std);
-        s.qpos = solver
-            .solve(subject, &rig.cameras, &s.obs, Some(&prior), &s.qpos, cfg)
-            .qpos;
-    }
+    // Each frame on its own (one solver per worker: a solve does not depend on the last).
+    samples.par_iter_mut().for_each_init(
+        || PoseSolver::new(subject),
+        |solver, s| {
+            let prior = Prior::diagonal(s.qpos.clone(), &std);
+            s.qpos = solver
+                .solve(subject, &rig.cameras, &s.obs, Some(&prior), &s.qpos, cfg)
+                .qpos;
+        },
+    );
 }
 
 /// The robust cost: Huber over the whitened residual pairs plus the shape prior.

@@ -17,6 +17,7 @@
 use crate::calibrate::{calibrate, excess_spread, fit_shape, BodyShape, Sample, ShapeFitResult};
 use crate::config::ShapeConfig;
 use crate::solver::Observation;
+use rayon::prelude::*;
 use trellis_model::{Rig, Subject};
 
 /// Fits of the whole shape made while tracking (at `first_fit_samples`, twice and four times).
@@ -183,9 +184,17 @@ impl ShapeFit {
         // test): an exact body keeps its shape, a taller one gets its scale.
         let mut best: Option<(ShapeFitResult, Vec<Sample>)> = None;
         let mut scale_only = None;
-        for cfg in [self.cfg.fit.scale_only(), self.cfg.fit.without_markers(), self.cfg.fit] {
-            let mut trial = self.samples.clone();
-            let fit = fit_shape(&self.nominal, rig, &mut trial, &self.shape, &cfg);
+        // The three fits are independent: made side by side, compared in order.
+        let fits: Vec<(ShapeFitResult, Vec<Sample>)> =
+            [self.cfg.fit.scale_only(), self.cfg.fit.without_markers(), self.cfg.fit]
+                .into_par_iter()
+                .map(|cfg| {
+                    let mut trial = self.samples.clone();
+                    let fit = fit_shape(&self.nominal, rig, &mut trial, &self.shape, &cfg);
+                    (fit, trial)
+                })
+                .collect();
+        for (fit, trial) in fits {
             if fit.beats(best.as_ref().map(|b| &b.0)) {
                 best = Some((fit, trial));
             } else if scale_only.is_none() {
