@@ -17,6 +17,8 @@ pub mod run;
 pub mod sensor;
 pub mod solver;
 pub mod spd;
+#[cfg(test)]
+mod testrng;
 pub mod timing;
 pub mod visibility;
 

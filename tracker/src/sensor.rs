@@ -146,20 +146,7 @@ impl SensorEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
-
-    fn normal(r: &mut impl FnMut() -> f64) -> f64 {
-        (-2.0 * (1.0 - r()).ln()).sqrt() * (std::f64::consts::TAU * r()).cos()
-    }
+    use crate::testrng::{normal, rng};
 
     fn poisson(lambda: f64, r: &mut impl FnMut() -> f64) -> usize {
         let (l, mut k, mut p) = ((-lambda).exp(), 0, 1.0);

@@ -1,19 +1,6 @@
 use super::*;
+use crate::testrng::{normal, rng};
 use nalgebra::Point3;
-
-fn rng(seed: u64) -> impl FnMut() -> f64 {
-    let mut s = seed;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn normal(r: &mut impl FnMut() -> f64) -> f64 {
-    (-2.0 * (1.0 - r()).ln()).sqrt() * (std::f64::consts::TAU * r()).cos()
-}
 
 /// Frames of a known body in varied poses seen by a ring of cameras, with σ = 0.5 px noise
 /// and every marker labelled right.

@@ -122,17 +122,8 @@ pub(super) fn select(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testrng::rng;
     use nalgebra::DMatrix;
-
-    fn rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
 
     fn candidate(qpos: Vec<f64>, assoc: usize, log_prob: f64, rank: (usize, usize)) -> Candidate {
         Candidate {

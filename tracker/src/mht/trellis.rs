@@ -232,6 +232,7 @@ impl Linked for Hypothesis {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testrng::rng;
 
     /// A node of a hand-built trellis: its parent and its path score, the sum of the
     /// increments along its path (the tracker's scores are path scores too).
@@ -244,16 +245,6 @@ mod tests {
     impl Linked for Toy {
         fn parent(&self) -> Option<usize> {
             self.parent
-        }
-    }
-
-    fn rng(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
         }
     }
 

@@ -1,18 +1,9 @@
 //! Helpers of the solver's tests: a seeded generator, random poses, projected observations.
 use super::Observation;
+pub use crate::testrng::rng;
 use nalgebra::{Point3, Vector2};
 use trellis_model::camera::Camera;
 use trellis_model::subject::Subject;
-
-pub fn rng(seed: u64) -> impl FnMut() -> f64 {
-    let mut s = seed;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
 
 /// Each marker's projection in each camera (camera by camera) that `keep(camera, marker)`
 /// admits and that lies in front of the camera, moved by `offset` px.
