@@ -350,7 +350,12 @@ fn write_result_files(
     let points = c3d_points(results, &markers, subject.n_markers(), measured);
     c3d_out::write(&dir.join("markers.c3d"), &subject.marker_names, &points, summary.fps)?;
     write_atomic(&dir.join("subject.xml"), subject.xml.as_bytes())?;
-    // The summary counts the writing too (all but its own few bytes).
+    write_summary(dir, summary, started)
+}
+
+/// Writes `summary.json`, its wall-clock counting the writing of the folder since `started`
+/// as the stage `output` (all but the summary's own few bytes).
+pub(crate) fn write_summary(dir: &Path, summary: &Summary, started: std::time::Instant) -> Result<()> {
     let mut summary = summary.clone();
     summary.add_wall("output", started.elapsed().as_secs_f64());
     let json = serde_json::to_string_pretty(&summary).expect("summary serialises");

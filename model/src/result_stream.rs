@@ -240,10 +240,6 @@ impl ResultStream {
         bvh.finish()?;
         let _ = std::fs::remove_file(spill);
         write_atomic(&self.dir.join("subject.xml"), subject.xml.as_bytes())?;
-        // The summary counts the finishing too (all but its own few bytes).
-        let mut summary = summary.clone();
-        summary.add_wall("output", started.elapsed().as_secs_f64());
-        let json = serde_json::to_string_pretty(&summary).expect("summary serialises");
-        write_atomic(&self.dir.join("summary.json"), json.as_bytes())
+        crate::result::write_summary(&self.dir, summary, started)
     }
 }

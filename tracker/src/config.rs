@@ -34,10 +34,6 @@ pub struct TrackerConfig {
     /// [`crate::mht`]'s selection would merge their candidates) only once, from the one whose
     /// path and association score best, instead of solving each and merging after.
     pub collapse_duplicates: bool,
-    /// Pruning margin (nats): a hypothesis more than this far behind the best path is
-    /// dropped, so I adapts too — a path e^−margin as likely as the best is not kept (the
-    /// other-facing slot keeps its own margin). Infinite: always the I best (the paper).
-    pub state_margin: f64,
     /// Longest frame period (s) at which the studio pruning runs — the branching margin, the
     /// collapsed duplicates, the sequential suspicion and the wide gates only when something
     /// is amiss ([`TrackerConfig::at_frame_period`]). At 10 ms a frame the prediction is within
@@ -89,7 +85,6 @@ impl TrackerConfig {
             lag: 10,
             branch_margin: 10.0,
             collapse_duplicates: true,
-            state_margin: f64::INFINITY,
             // 50 fps and faster.
             pruning_max_period_s: 0.02,
             association: AssociationConfig::default(),

@@ -543,13 +543,7 @@ impl Tracker {
             self.laps.lap("start-up");
         }
         let other_facing = rec.other_facing_slot.then_some(rec.other_facing_margin);
-        let nodes = select::select(
-            &ctx.subject,
-            cands,
-            ctx.cfg.states.max(1),
-            ctx.cfg.state_margin,
-            other_facing,
-        );
+        let nodes = select::select(&ctx.subject, cands, ctx.cfg.states.max(1), other_facing);
         let nodes = if nodes.is_empty() {
             // Nothing to track yet: every detection is a false alarm.
             vec![Node {

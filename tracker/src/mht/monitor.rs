@@ -71,8 +71,7 @@ impl Monitor {
             },
             max_refreshes: cfg.max_refreshes,
             suspect_nats: cfg.suspect_nats,
-            // The tolerance keeps 0.02 s at 100 fps two frames.
-            suspect_frames: ((cfg.suspect_min_s * fps - 1e-6).ceil() as usize).max(2),
+            suspect_frames: RecoveryConfig::frames(cfg.suspect_min_s, fps).max(2),
             unexplained_nats: 0.0,
         }
     }

@@ -53,18 +53,11 @@ impl Candidate {
 }
 
 /// The next frame's nodes from `cands`: sorted by score (total order, rank tie-break), equal
-/// associations at agreeing poses merged into the better, the `keep` best kept of those
-/// within `margin` (nats) of the best. With
+/// associations at agreeing poses merged into the better, the `keep` best kept. With
 /// `other_facing` (a margin, nats) the best candidate facing more than 90° away from the
 /// leader, within that margin of it, takes the last slot if none of the kept ones faces so —
 /// never the leader's own: with one slot there is no other to keep.
-pub(super) fn select(
-    s: &Subject,
-    mut cands: Vec<Candidate>,
-    keep: usize,
-    margin: f64,
-    other_facing: Option<f64>,
-) -> Vec<Node> {
+pub(super) fn select(s: &Subject, mut cands: Vec<Candidate>, keep: usize, other_facing: Option<f64>) -> Vec<Node> {
     let other_facing = other_facing.filter(|_| keep > 1);
     cands.retain(|c| c.log_prob.is_finite());
     cands.sort_by(|a, b| b.log_prob.total_cmp(&a.log_prob).then(a.rank.cmp(&b.rank)));
@@ -85,7 +78,7 @@ pub(super) fn select(
         });
         if let Some(i) = same {
             out[i].merged.push((c.parent, c.log_prob));
-        } else if out.len() < keep && out.first().is_none_or(|top| c.log_prob >= top.log_prob - margin) {
+        } else if out.len() < keep {
             seen.entry(c.assoc.clone()).or_default().push(out.len());
             out.push(c.into_node());
         } else if let (None, Some(margin)) = (&other_mode, other_facing) {
@@ -202,7 +195,7 @@ mod tests {
                 })
                 .collect();
             let expect = reference(&s, &cands, keep);
-            let got = select(&s, cands.clone(), keep, f64::INFINITY, None);
+            let got = select(&s, cands.clone(), keep, None);
             assert_eq!(got.len(), expect.len());
             let top = expect.first().map_or(0.0, |(k, _)| cands[*k].log_prob);
             for (node, (k, merged)) in got.iter().zip(&expect) {
@@ -239,20 +232,14 @@ mod tests {
         let kept = |nodes: &[Node]| -> Vec<usize> { nodes.iter().map(|n| n.assoc[0][0].unwrap()).collect() };
         let mut cands = ahead.clone();
         cands.push(behind(-50.0));
-        assert_eq!(
-            kept(&select(&s, cands.clone(), 3, f64::INFINITY, Some(100.0))),
-            vec![0, 1, 9]
-        );
-        assert_eq!(kept(&select(&s, cands.clone(), 3, f64::INFINITY, None)), vec![0, 1, 2]);
-        assert_eq!(
-            kept(&select(&s, cands.clone(), 3, f64::INFINITY, Some(40.0))),
-            vec![0, 1, 2]
-        );
+        assert_eq!(kept(&select(&s, cands.clone(), 3, Some(100.0))), vec![0, 1, 9]);
+        assert_eq!(kept(&select(&s, cands.clone(), 3, None)), vec![0, 1, 2]);
+        assert_eq!(kept(&select(&s, cands.clone(), 3, Some(40.0))), vec![0, 1, 2]);
         // One kept candidate already faces the other way: the slot is not needed.
         let mut cands = ahead.clone();
         cands[2] = candidate(facing(0.2 - 2.0, 0.0), 2, -2.0, (0, 2));
         cands.push(behind(-50.0));
-        assert_eq!(kept(&select(&s, cands, 3, f64::INFINITY, Some(100.0))), vec![0, 1, 2]);
+        assert_eq!(kept(&select(&s, cands, 3, Some(100.0))), vec![0, 1, 2]);
         // 100° apart is opposed, 80° is not.
         assert!(opposed(&facing(0.0, 0.0), &facing(100f64.to_radians(), 0.0)));
         assert!(!opposed(&facing(3.0, 0.0), &facing(3.0 + 80f64.to_radians(), 0.0)));
