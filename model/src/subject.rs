@@ -13,6 +13,12 @@ pub const MARKER_SETS: &str = include_str!("../../scenes/markersets.toml");
 /// The project's humanoid (`scenes/humanoid.xml`).
 pub const HUMANOID_XML: &str = include_str!("../../scenes/humanoid.xml");
 
+/// The MuJoCo arena (bytes) a subject's data gets. Trellis runs only kinematics and site
+/// Jacobians, which use a few kB of it as a stack; MuJoCo sizes it for contacts and constraints
+/// (15 MB for the humanoid) and clears it in every new data, and the shape fit makes one data
+/// per trial body (8% of a paper-scene track's CPU went to that).
+const KINEMATICS_ARENA_BYTES: i64 = 1 << 20;
+
 pub type Data = MjData<Arc<MjModel>>;
 
 /// Names of a built-in marker set, or `None` if there is no set of that name.
@@ -72,7 +78,13 @@ impl Subject {
     }
 
     /// Wraps a compiled model; `xml` is kept as the model's text (written beside observations).
-    pub fn from_model(model: MjModel, xml: &str, markers: &[String]) -> Result<Subject> {
+    pub fn from_model(mut model: MjModel, xml: &str, markers: &[String]) -> Result<Subject> {
+        // SAFETY: the arena is only ever used as MuJoCo's stack here (positions and site
+        // Jacobians: a few kB); no count or address depends on its size.
+        unsafe {
+            let m = model.ffi_mut();
+            m.narena = m.narena.min(KINEMATICS_ARENA_BYTES);
+        }
         let model = Arc::new(model);
         let mut marker_sites = Vec::new();
         let mut marker_bodies = Vec::new();
