@@ -165,6 +165,13 @@ pub struct RecoveryConfig {
     /// wrong depth — which explains as many detections as the right one and so never counts
     /// as lost, is replaced once a fresh start explains the data better.
     pub birth_every_s: f64,
+    /// Frame period (s) from which the fresh start competes every frame instead: at 80 ms a
+    /// frame a dancer's limb moves a decimetre between frames (the motion model's one-frame
+    /// joint spread is 60 rad/s² · dt²/2 = 0.19 rad, against 0.05 at 40 ms), the prediction
+    /// loses the subject far more often and a start-up per frame is affordable
+    /// (docs/experiments.md: at 12.5 fps the 2-camera random rigs' worst run 0.86 → 0.94; at
+    /// 25 fps a start every frame or two bought nothing and tripled the cost).
+    pub birth_every_frame_from_s: f64,
     /// What a refreshed candidate pays against its parent's path (nats).
     pub refresh_cost: f64,
     /// −log of the probability that a limb leaves the Gaussian motion model in a frame: what a
@@ -220,6 +227,7 @@ impl Default for RecoveryConfig {
             other_facing_slot: true,
             birth_cost: 20.0,
             birth_every_s: 1.0,
+            birth_every_frame_from_s: 0.06,
             refresh_cost: 10.0,
             limb_jump_cost: 10.0,
             other_facing_margin: 100.0,

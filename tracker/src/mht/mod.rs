@@ -529,8 +529,9 @@ impl Tracker {
         if !tracking || lost || (rec.reinitialise && self.monitor.wants_birth()) {
             let (parent, base) = best_prev.map_or((None, 0.0), |(i, lp)| (Some(i), lp));
             // A fresh start competes on this frame's evidence, with a small birth cost: after a
-            // loss, and every `birth_every_s` while tracking (a wrong but complete reading
-            // never counts as lost), when only the trellis tells whether it is better.
+            // loss, and every `birth_every_s` while tracking (every frame at long frame periods;
+            // a wrong but complete reading never counts as lost), when only the trellis tells
+            // whether it is better.
             let base = if tracking { base - rec.birth_cost } else { base };
             let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
             cands.extend(ctx.initialise(&frame, base, parent, recent));

@@ -64,10 +64,12 @@ impl Monitor {
             since_start: 0,
             lost_frames: RecoveryConfig::frames(cfg.lost_s, fps),
             partial_frames: RecoveryConfig::frames(cfg.partial_s, fps),
-            birth_frames: if cfg.birth_every_s.is_finite() {
-                RecoveryConfig::frames(cfg.birth_every_s, fps)
-            } else {
+            birth_frames: if !cfg.birth_every_s.is_finite() {
                 usize::MAX
+            } else if 1.0 / fps >= cfg.birth_every_frame_from_s {
+                1
+            } else {
+                RecoveryConfig::frames(cfg.birth_every_s, fps)
             },
             max_refreshes: cfg.max_refreshes,
             suspect_nats: cfg.suspect_nats,
@@ -244,13 +246,14 @@ mod tests {
         assert!(!m.lost() && !m.wants_refresh());
     }
 
-    /// A periodic fresh start falls due every `birth_every_s` (25 frames at 25 fps, 13 at
-    /// 12.5), counted from the last start of either kind; it leaves the loss counters running,
-    /// a start after a loss resets them; ∞ never falls due.
+    /// A periodic fresh start falls due every `birth_every_s` (25 frames at 25 fps, 20 at 20
+    /// fps), and every frame from a frame period of `birth_every_frame_from_s` (60 ms: 12.5 and
+    /// 10 fps), counted from the last start of either kind; it leaves the loss counters
+    /// running, a start after a loss resets them; ∞ never falls due.
     #[test]
     fn periodic_births_fall_due_each_second_and_leave_the_loss_counters() {
         let cfg = RecoveryConfig::default();
-        for (fps, due) in [(25.0, 25), (12.5, 13)] {
+        for (fps, due) in [(25.0, 25), (20.0, 20), (12.5, 1), (10.0, 1)] {
             let mut m = Monitor::new(&cfg, fps);
             for k in 1..=due {
                 assert!(!m.wants_birth(), "{fps} fps: due after {k} frames?");
@@ -272,9 +275,11 @@ mod tests {
             birth_every_s: f64::INFINITY,
             ..cfg
         };
-        let mut m = Monitor::new(&never, 25.0);
-        (0..10_000).for_each(|_| m.explained(30, 30, 2.0));
-        assert!(!m.wants_birth());
+        for fps in [25.0, 12.5] {
+            let mut m = Monitor::new(&never, fps);
+            (0..10_000).for_each(|_| m.explained(30, 30, 2.0));
+            assert!(!m.wants_birth());
+        }
     }
 
     /// The CUSUM runs per marker (evidence for "lost" adds, against takes away, never
