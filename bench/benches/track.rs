@@ -1,7 +1,9 @@
 //! Benchmark: tracking speed on `scenes/paper.toml` (2 cameras, 25 fps, 15 markers) with the
 //! default I and J, all cores (rayon), with the per-stage breakdown; plus the k-best
 //! assignment kernels; and the time without the visibility solve, timed alternately with the
-//! default. Run with `cargo bench -p trellis-bench --bench track`.
+//! default. Run with `cargo bench -p trellis-bench --bench track`; `-- --murty [ROUNDS]` times
+//! only the 25 best of 50×50, printing the median of 200 calls per round (`--raw`: every call,
+//! in µs), for side-by-side comparisons that the tracking part would take minutes away from.
 use std::path::Path;
 use std::time::Instant;
 use trellis_model::Subject;
@@ -10,6 +12,12 @@ use trellis_tracker::assign::{bench as gen, k_best, murty_k_best, solve};
 use trellis_tracker::{Tracker, TrackerConfig};
 
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(at) = args.iter().position(|a| a == "--murty") {
+        let rounds = args.get(at + 1).and_then(|a| a.parse().ok()).unwrap_or(1);
+        murty_only(rounds, args.iter().any(|a| a == "--raw"));
+        return;
+    }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut scene = Scene::load(&root.join("scenes/paper.toml")).expect("paper scene");
     let seqs: Vec<_> = (1..=3)
@@ -81,6 +89,28 @@ fn main() {
         "  tracker frame 15×(20+15), J = 10, components + Murty: {:.1} µs",
         time(500, &mut || drop(k_best(&frame, 10)))
     );
+}
+
+/// The median time of 200 calls of the 25 best of the 50×50 matrix, per round, in ms.
+fn murty_only(rounds: usize, raw: bool) {
+    let m50 = gen::dense_uniform(50, 50, 2);
+    for _ in 0..20 {
+        drop(murty_k_best(&m50, 25));
+    }
+    for _ in 0..rounds {
+        let mut t: Vec<f64> = (0..200)
+            .map(|_| {
+                let s = Instant::now();
+                drop(murty_k_best(&m50, 25));
+                s.elapsed().as_secs_f64()
+            })
+            .collect();
+        if raw {
+            t.iter().for_each(|x| println!("{:.2}", 1e6 * x));
+        }
+        t.sort_by(f64::total_cmp);
+        println!("{:.4}", 1e3 * t[t.len() / 2]);
+    }
 }
 
 /// Tracks one sequence with `cfg`: seconds, stage CPU seconds, frames.

@@ -130,6 +130,14 @@ mod avx2 {
         best
     }
 
+    /// A plain unaligned store that the compiler cannot turn into a masked one: it folds
+    /// "load, blend, store back" into `vmaskmovpd`, which is microcoded and several times
+    /// slower on AMD's cores (Zen 3: it doubled the time of a Dijkstra step).
+    #[inline(always)]
+    unsafe fn store(p: *mut f64, x: __m256d) {
+        std::arch::asm!("vmovupd [{p}], {x}", p = in(reg) p, x = in(ymm_reg) x, options(nostack, preserves_flags));
+    }
+
     #[inline]
     pub(super) unsafe fn relax_select(
         dist: &mut [f64],
@@ -156,12 +164,13 @@ mod avx2 {
             );
             let t = _mm256_loadu_pd(dp.add(j));
             let better = _mm256_cmp_pd::<_CMP_LT_OQ>(d, t);
-            let t = _mm256_blendv_pd(t, d, better);
-            _mm256_storeu_pd(dp.add(j), t);
+            // `min` is `d < t ? d : t`, NaN `t` (an inactive column) included.
+            let t = _mm256_min_pd(d, t);
+            store(dp.add(j), t);
             let p = _mm256_loadu_pd(pp.add(j).cast());
-            _mm256_storeu_pd(pp.add(j).cast(), _mm256_blendv_pd(p, vlabel, better));
+            store(pp.add(j).cast(), _mm256_blendv_pd(p, vlabel, better));
             let lower = _mm256_cmp_pd::<_CMP_LT_OQ>(t, lo);
-            lo = _mm256_blendv_pd(lo, t, lower);
+            lo = _mm256_min_pd(t, lo);
             at = _mm256_castpd_si256(_mm256_blendv_pd(
                 _mm256_castsi256_pd(at),
                 _mm256_castsi256_pd(idx),
