@@ -203,9 +203,10 @@ mod avx2 {
                 _mm256_loadu_pd(vp.add(j)),
             );
             let p = _mm256_loadu_pd(pp.add(j));
-            let y = _mm256_blendv_pd(p, x, _mm256_cmp_pd::<_CMP_GT_OQ>(x, p));
+            // `max` is `x > p ? x : p` and `min` `y < lo ? y : lo`, as in `masked_one`.
+            let y = _mm256_max_pd(x, p);
             let lower = _mm256_cmp_pd::<_CMP_LT_OQ>(y, lo);
-            lo = _mm256_blendv_pd(lo, y, lower);
+            lo = _mm256_min_pd(y, lo);
             at = _mm256_castpd_si256(_mm256_blendv_pd(
                 _mm256_castsi256_pd(at),
                 _mm256_castsi256_pd(idx),

@@ -267,11 +267,13 @@ impl LapWorkspace {
         let (n, m) = (from.row_to_col.len(), from.v.len());
         self.resize(n, m);
         self.col_active.fill(true);
+        // Each column has at most one row, so no branch is needed. (Through slices: a store
+        // through `self` could change the vectors' own fields as far as the compiler knows,
+        // which made it reload them at every step.)
+        let (row_active, col_active) = (&mut self.row_active[..n], &mut self.col_active[..m]);
         for (r, (&c, &f)) in from.row_to_col.iter().zip(fixed).enumerate() {
-            self.row_active[r] = !f;
-            if f {
-                self.col_active[c] = false;
-            }
+            row_active[r] = !f;
+            col_active[c] = !f;
         }
         let c0 = from.row_to_col[t];
         // The search never asks who holds c0: reaching it ends the search.
@@ -340,6 +342,10 @@ impl LapWorkspace {
     /// unassigned columns, which a re-augmentation leaves with one common dual, have `v = 0`
     /// again. Returns whether it shifted.
     fn normalize(&mut self) -> bool {
+        // A complete assignment of a square problem leaves no column unassigned.
+        if self.rows == self.cols {
+            return false;
+        }
         let mut top = f64::NEG_INFINITY;
         for j in 0..self.cols {
             if self.col_active[j] && self.row4col[j] == NONE {
