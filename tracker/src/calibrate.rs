@@ -21,6 +21,7 @@
 use crate::solver::{Observation, PoseSolver, Prior, SolverConfig};
 use nalgebra::{DMatrix, DVector, Vector3};
 use rayon::prelude::*;
+use trellis_model::subject::Data;
 use trellis_model::{Rig, Subject};
 
 /// How the body may differ from the nominal model, and how the fit runs.
@@ -214,11 +215,17 @@ impl Layout {
 /// marker falls behind its camera gets a large residual.
 fn residuals(subject: &Subject, rig: &Rig, samples: &[Sample], sigma: f64) -> Vec<f64> {
     // MuJoCo data belongs to one model: each shape needs its own.
-    let mut data = subject.data();
+    residuals_in(subject, &mut subject.data(), rig, samples, sigma)
+}
+
+/// [`residuals`] in the caller's `data` (of `subject`'s model): a pose Jacobian evaluates one
+/// body at a frame's 30-odd perturbed poses, and a new MuJoCo data per pose cost more than
+/// the kinematics.
+fn residuals_in(subject: &Subject, data: &mut Data, rig: &Rig, samples: &[Sample], sigma: f64) -> Vec<f64> {
     let mut out = Vec::new();
     for s in samples {
-        subject.set_pose(&mut data, &s.qpos);
-        let markers = subject.markers(&data);
+        subject.set_pose(data, &s.qpos);
+        let markers = subject.markers(data);
         for o in &s.obs {
             match rig.cameras[o.camera].project(&markers[o.marker]) {
                 Some(u) => {
@@ -549,6 +556,7 @@ fn joint_step(
             let rows = 2 * s.obs.len();
             // Pose Jacobian of this frame by tangent finite differences.
             let mut jq = DMatrix::zeros(rows, nv);
+            let mut data = subject.data();
             for d in 0..nv {
                 let mut dq = vec![0.0; nv];
                 dq[d] = h;
@@ -558,7 +566,7 @@ fn joint_step(
                     qpos: q,
                     obs: s.obs.clone(),
                 };
-                let r = residuals(&subject, rig, std::slice::from_ref(&moved), cfg.sigma_px);
+                let r = residuals_in(&subject, &mut data, rig, std::slice::from_ref(&moved), cfg.sigma_px);
                 for i in 0..rows {
                     jq[(i, d)] = (r[i] - r0[row + i]) / h;
                 }
