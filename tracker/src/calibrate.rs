@@ -573,18 +573,38 @@ fn joint_step(
             }
             let wf = DVector::from_column_slice(&w[row..row + rows]);
             let rf = DVector::from_column_slice(&r0[row..row + rows]);
-            let jtf = jt.rows(row, rows);
             let wjq = DMatrix::from_fn(rows, nv, |i, j| wf[i] * jq[(i, j)]);
             let mut a = jq.transpose() * &wjq;
             for d in 0..nv {
                 // A little damping keeps unseen dofs (no detection moves them) invertible.
                 a[(d, d)] += 1e-6 + 1e-3 * a[(d, d)];
             }
-            let b = wjq.transpose() * jtf; // nv × n
             let g = wjq.transpose() * &rf; // nv
-            let wr = rf.component_mul(&wf);
-            let h_data = jtf.transpose() * DMatrix::from_fn(rows, n, |i, j| wf[i] * jtf[(i, j)]);
-            let g_data = jtf.transpose() * &wr;
+                                           // A row's shape Jacobian is nonzero only in the scale and segment columns and its
+                                           // marker's three offset columns (17 of 131 for the full-body set): the products
+                                           // with it visit those alone (dense, they were a tenth of a studio's tracking time).
+            let mut b = DMatrix::zeros(nv, n); // wjqᵀ J
+            let mut h_data = DMatrix::zeros(n, n); // Jᵀ W J
+            let mut g_data = DVector::zeros(n); // Jᵀ W r
+            let mut cols = Vec::with_capacity(nseg + 3);
+            for i in 0..rows {
+                let ri = row + i;
+                let first = nseg + 3 * marker_of_row[ri];
+                cols.clear();
+                cols.extend((0..nseg).chain(first..first + 3).filter(|&p| jt[(ri, p)] != 0.0));
+                let wr = wf[i] * rf[i];
+                for &p in &cols {
+                    let jp = jt[(ri, p)];
+                    for d in 0..nv {
+                        b[(d, p)] += wjq[(i, d)] * jp;
+                    }
+                    g_data[p] += jp * wr;
+                    let wjp = wf[i] * jp;
+                    for &q in &cols {
+                        h_data[(q, p)] += jt[(ri, q)] * wjp;
+                    }
+                }
+            }
             let chol = a.cholesky()?;
             let ainv_b = chol.solve(&b);
             let ainv_g = chol.solve(&g);
