@@ -161,6 +161,9 @@ pub struct Tracker {
     /// Frames relabelled for the fixed-lag output or decided, for reuse
     /// ([`Tracker::smoothed_again`]).
     relabelled: std::collections::HashMap<usize, (RelabelKey, FrameResult)>,
+    /// The best path's pose at the last frame it explained (no more unexplained detections
+    /// than false alarms make): after a loss it seeds the fresh start, not the lost pose.
+    last_explained: Option<Vec<f64>>,
 }
 
 /// The fixed window of [`Tracker::with_window`]: frames of the best path that no later frame
@@ -214,6 +217,7 @@ impl Tracker {
             window: None,
             subject_generation: 0,
             relabelled: Default::default(),
+            last_explained: None,
             laps: Laps::default(),
         }
     }
@@ -533,7 +537,14 @@ impl Tracker {
             // a wrong but complete reading never counts as lost), when only the trellis tells
             // whether it is better.
             let base = if tracking { base - rec.birth_cost } else { base };
-            let recent = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
+            // Joints to seed from besides the standing poses: the best path's last; after a
+            // loss (or with no pose left) its last that explained the frame — the pose before
+            // it went wrong, not the lost one.
+            let last = best_prev.and_then(|(i, _)| prev[i].qpos.as_deref());
+            let recent = match self.last_explained.as_deref() {
+                Some(q) if lost || !tracking => Some(q),
+                _ => last,
+            };
             cands.extend(ctx.initialise(&frame, base, parent, recent));
             if !tracking || lost {
                 self.monitor.restarted();
@@ -567,6 +578,9 @@ impl Tracker {
             let assigned: usize = best.assoc.iter().flatten().filter(|d| d.is_some()).count();
             let expected_fa = ctx.cfg.association.false_alarms * frame.len() as f64;
             self.monitor.explained(total, assigned, expected_fa);
+            if self.monitor.explained_last() {
+                self.last_explained = best.qpos.clone();
+            }
             match top_check {
                 Some((a, tq, c)) if a == best.assoc && tq == q => c,
                 _ => ctx.check_limbs(&mut ctx.pool.get(&ctx.subject), &frame, q, &best.assoc),

@@ -116,6 +116,12 @@ impl Monitor {
         }
     }
 
+    /// Whether the last frame counted was explained: no more unexplained detections than
+    /// false alarms make, nor too few assigned (see [`Monitor::explained`]).
+    pub(super) fn explained_last(&self) -> bool {
+        self.partial == 0 && self.poor == 0
+    }
+
     /// Whether the best path still explains the frames (it has not explained too little for
     /// `lost_frames` running).
     pub(super) fn explaining(&self) -> bool {
@@ -280,6 +286,21 @@ mod tests {
             (0..10_000).for_each(|_| m.explained(30, 30, 2.0));
             assert!(!m.wants_birth());
         }
+    }
+
+    /// A frame is explained when it leaves fewer than false alarms + 2 detections unexplained
+    /// and assigns enough of them; one that does not, or a poor one, is not.
+    #[test]
+    fn the_last_frame_explained_or_not() {
+        let mut m = Monitor::new(&RecoveryConfig::default(), 25.0);
+        m.explained(30, 27, 2.0);
+        assert!(m.explained_last(), "3 unexplained < 2 + 2");
+        m.explained(30, 26, 2.0);
+        assert!(!m.explained_last(), "4 unexplained ≥ 2 + 2");
+        m.explained(30, 29, 2.0);
+        assert!(m.explained_last());
+        m.explained(30, 5, 2.0);
+        assert!(!m.explained_last(), "a poor frame");
     }
 
     /// The CUSUM runs per marker (evidence for "lost" adds, against takes away, never
