@@ -139,14 +139,14 @@ impl LapWorkspace {
         // one at a time.
         let mut later = std::mem::take(&mut self.queue);
         later.clear();
+        let f = &mut self.sp.frontier;
+        if f.zeros.len() != m || f.open.len() != m {
+            fill(&mut f.zeros, m, 0.0);
+            fill(&mut f.open, m, f64::NEG_INFINITY);
+        }
         for (r, row) in data.chunks_exact(m.max(1)).take(n).enumerate() {
-            let mut best = (INF, NONE);
-            for (j, &c) in row.iter().enumerate() {
-                if c < best.0 {
-                    best = (c, j);
-                }
-            }
-            let (lo, j) = best;
+            // The first cheapest column (`c − 0 − 0` is `c`, and every column counts).
+            let (lo, j) = kernels::masked_min(row, 0.0, &self.sp.frontier.zeros, &self.sp.frontier.open);
             if j != NONE && self.row4col[j] == NONE {
                 self.u[r] = lo;
                 self.col4row[r] = j;
@@ -271,8 +271,9 @@ impl LapWorkspace {
         // through `self` could change the vectors' own fields as far as the compiler knows,
         // which made it reload them at every step.)
         let (row_active, col_active) = (&mut self.row_active[..n], &mut self.col_active[..m]);
-        for (r, (&c, &f)) in from.row_to_col.iter().zip(fixed).enumerate() {
-            row_active[r] = !f;
+        // Apart, the rows' flags are one vector operation per 32 rows.
+        row_active.iter_mut().zip(&fixed[..n]).for_each(|(a, &f)| *a = !f);
+        for (&c, &f) in from.row_to_col.iter().zip(fixed) {
             col_active[c] = !f;
         }
         let c0 = from.row_to_col[t];
@@ -484,8 +485,9 @@ struct Frontier {
     dist: Vec<f64>,
     pred: Vec<usize>,
     neg_v: Vec<f64>,
-    /// The dummy rows' costs.
+    /// The dummy rows' costs, and `−∞` everywhere (no column masked; see `kernels::masked_min`).
     zeros: Vec<f64>,
+    open: Vec<f64>,
 }
 
 impl Frontier {

@@ -104,17 +104,35 @@ impl CostMatrix {
     /// Panics on NaN or −∞ entries; returns the largest magnitude of the finite entries (the
     /// scale that the solvers' tie tolerance is relative to).
     pub(crate) fn check_entries(&self) -> f64 {
-        let mut scale = 0.0_f64;
-        for &x in &self.data {
+        // Four lanes without branches, so that it vectorizes (the largest magnitude is the
+        // same in any order).
+        let (mut lanes, mut valid) = ([0.0_f64; 4], true);
+        let mut visit = |lane: &mut f64, x: f64| {
             let size = x.abs();
-            if size < f64::INFINITY {
-                scale = scale.max(size);
-            } else {
-                assert!(
-                    x == f64::INFINITY,
-                    "cost matrix entries must be finite or +inf, found {x}"
-                );
+            let finite = size < f64::INFINITY;
+            let s = if finite { size } else { 0.0 };
+            *lane = if s > *lane { s } else { *lane };
+            valid &= finite | (x == f64::INFINITY);
+        };
+        let chunks = self.data.chunks_exact(4);
+        for &x in chunks.remainder() {
+            visit(&mut lanes[0], x);
+        }
+        for c in chunks {
+            for (lane, &x) in lanes.iter_mut().zip(c) {
+                visit(lane, x);
             }
+        }
+        let scale = lanes.iter().fold(0.0_f64, |a, &b| if b > a { b } else { a });
+        if !valid {
+            let x = self
+                .data
+                .iter()
+                .find(|x| !(x.abs() < f64::INFINITY || **x == f64::INFINITY));
+            panic!(
+                "cost matrix entries must be finite or +inf, found {}",
+                x.expect("invalid")
+            );
         }
         scale
     }

@@ -69,7 +69,7 @@ impl LapWorkspace {
                 );
             }
         }
-        push_hub(out, v, col_active, tol);
+        push_hub(out, v, col_active, tol, self.rows);
         // Without a cycle before, one now must pass through a row whose tight edges or
         // column the search changed (the others' arcs were all there before), or the hub.
         self.settle((!before_tied).then_some(rescan));
@@ -171,7 +171,7 @@ impl LapWorkspace {
                 push_tight(out, &data[r * m..(r + 1) * m], u[r], v, col_active, tol, source, r);
             }
         }
-        push_hub(out, v, col_active, tol);
+        push_hub(out, v, col_active, tol, self.rows);
     }
 
     /// Moves row `r` from `cur` to the tight column `j` if `j`'s holder (a row, or a dummy when
@@ -375,10 +375,13 @@ fn push_tight(
 }
 
 /// Closes the rows of `out` and appends the hub's list: the active columns with `v` within
-/// `tol` of zero.
-fn push_hub(out: &mut RowLists, v: &[f64], col_active: &[bool], tol: f64) {
+/// `tol` of zero. Empty for a square problem (`rows` rows): with every column assigned there
+/// are no dummy rows, and the hub is neither searched nor on a cycle.
+fn push_hub(out: &mut RowLists, v: &[f64], col_active: &[bool], tol: f64, rows: usize) {
     out.start.push(out.cols.len());
-    out.cols.extend((0..v.len()).filter(|&k| col_active[k] && v[k] >= -tol));
+    if v.len() > rows {
+        out.cols.extend((0..v.len()).filter(|&k| col_active[k] && v[k] >= -tol));
+    }
     out.start.push(out.cols.len());
 }
 
