@@ -109,7 +109,8 @@ pub struct LapWorkspace {
     row_stamp: Vec<u32>,
     stamp: u32,
     /// Depth-first search state of the cycle test: colour per node, and a stack.
-    colour: Vec<u8>,
+    colour: Vec<u32>,
+    colour_base: u32,
     stack: Vec<(usize, usize)>,
     col_seen: Vec<u32>,
     col_parent: Vec<usize>,

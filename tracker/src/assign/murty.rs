@@ -443,8 +443,11 @@ impl Murty<'_> {
         ws.lap
             .canonicalize_from(&ws.work, self.tol, source, before, rescan, parent_tied);
         restore(&mut ws.work, self.costs, &ws.forbidden[fs..fs + fl]);
-        ws.sol_cols[node * n..(node + 1) * n].copy_from_slice(ws.lap.row_to_col());
-        ws.sol_owner[node * m..(node + 1) * m].copy_from_slice(ws.lap.col_owners());
+        // Without ties nothing moved.
+        if ws.lap.tied() {
+            ws.sol_cols[node * n..(node + 1) * n].copy_from_slice(ws.lap.row_to_col());
+            ws.sol_owner[node * m..(node + 1) * m].copy_from_slice(ws.lap.col_owners());
+        }
         let cost = self.costs.assignment_cost(ws.lap.row_to_col());
         ws.nodes[node].cost = cost;
         self.keep_tight(node);
@@ -546,7 +549,8 @@ impl Murty<'_> {
                     s = row_slack(&ws.work[t * m..(t + 1) * m], u[t], v, &mut ws.pen, c0).0;
                 }
                 if s <= room {
-                    let s = s + entry_slack(&ws.work, m, u, v, c0, &ws.ranked[pos + 1..]);
+                    let rest = &ws.orders[start + pos + 1..start + ws.ranked.len()];
+                    let s = s + entry_slack(&ws.work, m, u, v, c0, rest);
                     if s <= room {
                         let key = cost + s.max(0.0) - self.margin;
                         ws.children.push(u128::from(ordered_bits(key)) << 64 | pos as u128);
@@ -708,10 +712,11 @@ fn push(q: &mut Vec<Entry>, sol_cols: &[usize], n: usize, seq: &mut usize, key: 
 /// costs non-negative), which leaves that row by an edge other than the forbidden one (its
 /// slack) and enters `c0` from a row still free or, at `−v[c0]`, from the dummy rows of the
 /// unassigned columns: two distinct edges, so the two bounds add.
-fn entry_slack(work: &[f64], m: usize, u: &[f64], v: &[f64], c0: usize, rest: &[(f64, usize, usize)]) -> f64 {
-    let mut into = if m > u.len() { -v[c0] } else { f64::INFINITY };
-    for &(_, i, _) in rest {
-        let x = work[i * m + c0] - u[i] - v[c0];
+fn entry_slack(work: &[f64], m: usize, u: &[f64], v: &[f64], c0: usize, rest: &[usize]) -> f64 {
+    let (col, vc) = (&work[c0..], v[c0]);
+    let mut into = if m > u.len() { -vc } else { f64::INFINITY };
+    for &i in rest {
+        let x = col[i * m] - u[i] - vc;
         into = if x < into { x } else { into };
     }
     into

@@ -3,7 +3,7 @@
 
 use super::super::kernels;
 use super::super::matrix::CostMatrix;
-use super::{LapWorkspace, HUB, INF, NONE};
+use super::{fill, LapWorkspace, HUB, INF, NONE};
 
 impl LapWorkspace {
     /// Turns the optimal assignment into the lexicographically smallest optimal one.
@@ -134,20 +134,19 @@ impl LapWorkspace {
             cols: &self.tight.cols,
             col4row: &self.col4row[..n],
             row4col: &self.row4col,
+            hub_open: self.cols > n,
         };
-        let colour = &mut self.colour;
-        colour.clear();
-        // Rows whose only tight edge is their own have no arc, so lie on no cycle; nor does
-        // the hub when no column is free, since only free columns lead to it.
-        colour.extend((0..n).map(|r| {
-            let own = &graph.cols[graph.start[r]..graph.start[r + 1]];
-            if own.len() > 1 || own.len() == 1 && own[0] != graph.col4row[r] {
-                NEW
-            } else {
-                DONE
-            }
-        }));
-        colour.push(if self.cols > n { NEW } else { DONE });
+        // Colours are stamped with this search's base (values below it are unset), so that
+        // only the nodes reached are coloured.
+        self.colour_base = self.colour_base.wrapping_add(4);
+        if self.colour_base < 4 || self.colour.len() != n + 1 {
+            fill(&mut self.colour, n + 1, 0);
+            self.colour_base = 4;
+        }
+        let colour = &mut Colours {
+            val: &mut self.colour,
+            base: self.colour_base,
+        };
         match roots {
             Some(roots) => roots
                 .iter()
@@ -286,16 +285,52 @@ struct TightGraph<'a> {
     cols: &'a [usize],
     col4row: &'a [usize],
     row4col: &'a [usize],
+    /// Whether any column is free (else nothing leads to the hub).
+    hub_open: bool,
+}
+
+/// The colours of one cycle search: `base + colour`, anything below `base` not yet set.
+struct Colours<'a> {
+    val: &'a mut [u32],
+    base: u32,
+}
+
+impl Colours<'_> {
+    fn set(&mut self, node: usize, c: u8) {
+        self.val[node] = self.base + u32::from(c);
+    }
 }
 
 impl TightGraph<'_> {
-    /// Depth-first search from `root` unless already reached: whether it closes a cycle.
-    fn cycle_from(&self, root: usize, colour: &mut [u8], stack: &mut Vec<(usize, usize)>) -> bool {
+    /// The colour of `node`, as set or else as it starts: rows whose only tight edge is their
+    /// own have no arc, so lie on no cycle; nor does the hub when no column is free, since
+    /// only free columns lead to it.
+    fn colour(&self, colour: &Colours, node: usize) -> u8 {
+        let c = colour.val[node];
+        if c >= colour.base {
+            return (c - colour.base) as u8;
+        }
         let hub = self.col4row.len();
-        if colour[root] != NEW {
+        let arcs = if node == hub {
+            self.hub_open
+        } else {
+            let own = &self.cols[self.start[node]..self.start[node + 1]];
+            own.len() > 1 || own.len() == 1 && own[0] != self.col4row[node]
+        };
+        if arcs {
+            NEW
+        } else {
+            DONE
+        }
+    }
+
+    /// Depth-first search from `root` unless already reached: whether it closes a cycle.
+    fn cycle_from(&self, root: usize, colour: &mut Colours, stack: &mut Vec<(usize, usize)>) -> bool {
+        let hub = self.col4row.len();
+        if self.colour(colour, root) != NEW {
             return false;
         }
-        colour[root] = OPEN;
+        colour.set(root, OPEN);
         stack.clear();
         stack.push((root, self.start[root]));
         while let Some(top) = stack.last_mut() {
@@ -318,7 +353,7 @@ impl TightGraph<'_> {
                 if target == NONE {
                     continue;
                 }
-                match colour[target] {
+                match self.colour(colour, target) {
                     OPEN => return true,
                     NEW => {
                         next = target;
@@ -328,10 +363,10 @@ impl TightGraph<'_> {
                 }
             }
             if next == NONE {
-                colour[node] = DONE;
+                colour.set(node, DONE);
                 stack.pop();
             } else {
-                colour[next] = OPEN;
+                colour.set(next, OPEN);
                 stack.push((next, self.start[next]));
             }
         }
