@@ -2,7 +2,7 @@
 //! monitor never fires — is replaced once a periodic fresh start explains the data better
 //! (`RecoveryConfig::birth_every_s`). One camera of a random rig, a varied performer starting
 //! in any pose (tests/data/suite-birth.toml): measured 0.818 detection accuracy with the
-//! periodic start against 0.685 without, the longest wrong spell 1.5 s against 3 s.
+//! periodic start against 0.684 without, the longest wrong spell 1.5 s against 3 s.
 use std::path::Path;
 use std::process::Command;
 use trellis_bench::sweep::read_runs_csv;
