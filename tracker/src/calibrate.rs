@@ -580,9 +580,10 @@ fn joint_step(
                 a[(d, d)] += 1e-6 + 1e-3 * a[(d, d)];
             }
             let g = wjq.transpose() * &rf; // nv
-                                           // A row's shape Jacobian is nonzero only in the scale and segment columns and its
-                                           // marker's three offset columns (17 of 131 for the full-body set): the products
-                                           // with it visit those alone (dense, they were a tenth of a studio's tracking time).
+
+            // A row's shape Jacobian is nonzero only in the scale and segment columns and its
+            // marker's three offset columns (17 of 131 for the full-body set): the products
+            // with it visit those alone (dense, they were a tenth of a studio's tracking time).
             let mut b = DMatrix::zeros(nv, n); // wjqᵀ J
             let mut h_data = DMatrix::zeros(n, n); // Jᵀ W J
             let mut g_data = DVector::zeros(n); // Jᵀ W r
@@ -591,17 +592,21 @@ fn joint_step(
                 let ri = row + i;
                 let first = nseg + 3 * marker_of_row[ri];
                 cols.clear();
-                cols.extend((0..nseg).chain(first..first + 3).filter(|&p| jt[(ri, p)] != 0.0));
+                cols.extend(
+                    (0..nseg)
+                        .chain(first..first + 3)
+                        .map(|p| (p, jt[(ri, p)]))
+                        .filter(|&(_, x)| x != 0.0),
+                );
                 let wr = wf[i] * rf[i];
-                for &p in &cols {
-                    let jp = jt[(ri, p)];
+                for &(p, jp) in &cols {
                     for d in 0..nv {
                         b[(d, p)] += wjq[(i, d)] * jp;
                     }
                     g_data[p] += jp * wr;
                     let wjp = wf[i] * jp;
-                    for &q in &cols {
-                        h_data[(q, p)] += jt[(ri, q)] * wjp;
+                    for &(q, jqp) in &cols {
+                        h_data[(q, p)] += jqp * wjp;
                     }
                 }
             }
