@@ -303,11 +303,14 @@ impl Tracker {
             let (f, node) = end.expect("a decision point");
             let from = next.saturating_sub(1).max(self.trellis.first());
             let idx = self.trellis.path_to(f, node, from);
-            let mut solver = self.ctx.pool.get(&self.ctx.subject);
+            // Many frames fall due at once when the shape settles: relabelled side by side.
             let decided: Vec<(RelabelKey, FrameResult)> = (next..upto)
-                .map(|k| self.smoothed_again(&mut solver, k, &|j| idx[j - from]))
+                .into_par_iter()
+                .map_init(
+                    || self.ctx.pool.get(&self.ctx.subject),
+                    |solver, k| self.smoothed_again(solver, k, &|j| idx[j - from]),
+                )
                 .collect();
-            drop(solver);
             let w = self.window.as_mut().expect("checked");
             for (k, (key, r)) in (next..upto).zip(decided) {
                 w.decided.push(r.clone());

@@ -13,6 +13,7 @@ use super::{observations, Context, Tracker};
 use crate::association::{best_associations, CameraAssociation};
 use crate::solver::{PoseSolver, Prior};
 use nalgebra::Point2;
+use rayon::prelude::*;
 use trellis_model::FrameResult;
 
 /// Image distance, in detection-noise σ, within which the midpoint's projection of a marker
@@ -128,14 +129,25 @@ impl Context {
             assocs.push(node.assoc.clone());
         }
         let prior = Prior::diagonal(mid.clone(), self.noise.std());
+        // The candidates' solves are independent: spread over the cores (this stage runs
+        // between frames, when nothing else does).
+        let solved: Vec<(f64, Vec<f64>)> = assocs
+            .par_iter()
+            .map_init(
+                || self.pool.get(s),
+                |solver, a| {
+                    let obs = observations(frame, a);
+                    let sol = solver.solve(s, &self.rig.cameras, &obs, Some(&prior), &mid, &self.cfg.solver);
+                    let cost = prior_cost(s, &prior, &sol.qpos, &[]);
+                    (self.log_likelihood(solver, &sol.qpos, frame, a) - cost, sol.qpos)
+                },
+            )
+            .collect();
+        // The first of the best, as a loop in order would keep it.
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
-        for (i, a) in assocs.iter().enumerate() {
-            let obs = observations(frame, a);
-            let sol = solver.solve(s, &self.rig.cameras, &obs, Some(&prior), &mid, &self.cfg.solver);
-            let cost = prior_cost(s, &prior, &sol.qpos, &[]);
-            let score = self.log_likelihood(solver, &sol.qpos, frame, a) - cost;
+        for (i, (score, q)) in solved.into_iter().enumerate() {
             if best.as_ref().is_none_or(|b| score > b.0) {
-                best = Some((score, sol.qpos, i));
+                best = Some((score, q, i));
             }
         }
         let (_, q, i) = best?;
