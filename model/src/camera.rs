@@ -106,6 +106,7 @@ impl Camera {
     }
 
     /// The camera centre in world coordinates.
+    #[inline]
     pub fn centre(&self) -> Point3<f64> {
         Point3::from(-(self.rotation.transpose() * self.translation))
     }
@@ -117,6 +118,7 @@ impl Camera {
 
     /// Projects a world point to pixels; `None` when it is not in front of the camera or lies
     /// where the distortion model folds over.
+    #[inline]
     pub fn project(&self, p: &Point3<f64>) -> Option<Point2<f64>> {
         let c = self.to_camera(p);
         if c.z <= 1e-9 {
@@ -131,6 +133,7 @@ impl Camera {
     }
 
     /// Projection and its Jacobian d(u, v)/d(world point).
+    #[inline]
     pub fn project_with_jacobian(&self, p: &Point3<f64>) -> Option<(Point2<f64>, Matrix2x3<f64>)> {
         let c = self.to_camera(p);
         if c.z <= 1e-9 {
@@ -174,6 +177,7 @@ impl Camera {
     }
 
     /// True when a pixel position lies on the image (pixel-centre convention).
+    #[inline]
     pub fn in_image(&self, uv: &Point2<f64>) -> bool {
         uv.x >= -0.5 && uv.y >= -0.5 && uv.x < self.width as f64 - 0.5 && uv.y < self.height as f64 - 0.5
     }

@@ -30,12 +30,14 @@ pub struct Shape {
 }
 
 /// Closest distance between the segments [p0, p1] and [q0, q1].
+#[inline]
 pub fn segment_segment_distance(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f64>, q1: &Point3<f64>) -> f64 {
     let (s, t) = segment_segment_closest(p0, p1, q0, q1);
     ((p0 + (p1 - p0) * s) - (q0 + (q1 - q0) * t)).norm()
 }
 
 /// Parameters (s, t) ∈ [0, 1]² of the closest points p0 + s (p1 − p0) and q0 + t (q1 − q0).
+#[inline]
 pub fn segment_segment_closest(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f64>, q1: &Point3<f64>) -> (f64, f64) {
     let d1 = p1 - p0;
     let d2 = q1 - q0;
@@ -75,11 +77,13 @@ pub fn segment_segment_closest(p0: &Point3<f64>, p1: &Point3<f64>, q0: &Point3<f
 }
 
 /// Closest distance from point `c` to the segment [a, b].
+#[inline]
 pub fn point_segment_distance(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     (c - (a + (b - a) * point_segment_closest(c, a, b))).norm()
 }
 
 /// Parameter t ∈ [0, 1] of the point a + t (b − a) closest to `c`.
+#[inline]
 pub fn point_segment_closest(c: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
     let d = b - a;
     let l2 = d.norm_squared();
@@ -100,6 +104,7 @@ pub struct Segment {
 }
 
 impl Segment {
+    #[inline]
     pub fn new(a: &Point3<f64>, b: &Point3<f64>) -> Segment {
         let d = b - a;
         Segment {
@@ -110,6 +115,7 @@ impl Segment {
     }
 
     /// Squared distance from `c` to the segment.
+    #[inline]
     pub fn distance_squared(&self, c: &Point3<f64>) -> f64 {
         let t = if self.l2 > 0.0 {
             ((c - self.a).dot(&self.d) / self.l2).clamp(0.0, 1.0)
@@ -135,6 +141,7 @@ pub struct Witness {
 
 impl Shape {
     /// End points of a capsule's axis in the world (a sphere's centre twice otherwise).
+    #[inline]
     pub fn axis(&self) -> (Point3<f64>, Point3<f64>) {
         match self.kind {
             ShapeKind::Capsule { half_length, .. } => {
@@ -146,6 +153,7 @@ impl Shape {
     }
 
     /// Radius of a sphere that holds the whole shape, about `centre`.
+    #[inline]
     pub fn bounding_radius(&self) -> f64 {
         match self.kind {
             ShapeKind::Sphere { radius } => radius,
@@ -175,6 +183,7 @@ impl Shape {
     /// is how deep it goes). Exact for spheres and capsules; for ellipsoids the distance is
     /// measured in the ellipsoid's normalised frame and scaled by its smallest radius, which
     /// has the exact sign and is a lower bound on the true clearance magnitude.
+    #[inline]
     pub fn clearance(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
         match self.kind {
             ShapeKind::Sphere { radius } => point_segment_distance(&self.centre, a, b) - radius,

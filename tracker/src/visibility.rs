@@ -8,7 +8,7 @@
 //! model that is slightly wrong cannot forbid the true association outright. The marker's own
 //! body part is ignored for the first few centimetres of the ray, so the skin a marker sits on
 //! does not hide it while the far side of the same limb still can.
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use trellis_model::camera::Camera;
 use trellis_model::shapes::{Segment, Shape, Witness};
 
@@ -59,6 +59,43 @@ impl<'a> MarkerRay<'a> {
         let cull = shape.bounding_radius() + reach;
         let segment = &self.segments[usize::from(shape.body == self.body)];
         cull < 0.0 || segment.distance_squared(&shape.centre) > cull * cull
+    }
+}
+
+/// The body's parts as one camera sees them, shared by every marker's ray to it: each part's
+/// centre relative to the camera centre, and its squared distance. From these the distance of
+/// a centre from the line of a ray is |w|² − (w·u)², one dot product, and a part that far
+/// from the line is at least as far from the ray on it: a pre-cull that drops only parts the
+/// exact cull ([`MarkerRay::beyond`]) drops too, so v comes out the same, bit for bit.
+pub struct PartsFromCamera {
+    rel: Vec<(Vector3<f64>, f64)>,
+}
+
+impl PartsFromCamera {
+    /// Slack (m) on the pre-cull's radius: far above its rounding (≈ 1e-15 m²), far below
+    /// any part.
+    const SLACK: f64 = 1e-6;
+
+    /// The parts `shapes` as seen from `camera`.
+    pub fn new(shapes: &[Shape], camera: &Camera) -> PartsFromCamera {
+        let c = camera.centre();
+        let rel = shapes
+            .iter()
+            .map(|s| {
+                let w = s.centre - c;
+                (w, w.norm_squared())
+            })
+            .collect();
+        PartsFromCamera { rel }
+    }
+
+    /// Whether part `i`'s bounding sphere, grown by `reach`, misses the line through the
+    /// camera along the unit vector `u`.
+    fn misses_line(&self, i: usize, shape: &Shape, u: &Vector3<f64>, reach: f64) -> bool {
+        let (w, w2) = &self.rel[i];
+        let t = w.dot(u);
+        let r = shape.bounding_radius() + reach + Self::SLACK;
+        r > 0.0 && w2 - t * t > r * r
     }
 }
 
@@ -226,6 +263,20 @@ impl VisibilityModel {
         camera: &Camera,
         sd: f64,
     ) -> f64 {
+        self.visibility_uncertain_from(shapes, None, p, body, camera, sd)
+    }
+
+    /// [`VisibilityModel::visibility_uncertain`], with the parts as `camera` sees them
+    /// ([`PartsFromCamera`], made once for all the markers): the same v, found faster.
+    pub fn visibility_uncertain_from(
+        &self,
+        shapes: &[Shape],
+        seen: Option<&PartsFromCamera>,
+        p: &Point3<f64>,
+        body: usize,
+        camera: &Camera,
+        sd: f64,
+    ) -> f64 {
         match camera.project(p) {
             Some(uv) if camera.in_image(&uv) => {}
             _ => return 0.0,
@@ -240,9 +291,13 @@ impl VisibilityModel {
         let ray = MarkerRay::new(p, p + dir * self.own_skip, &c, body);
         let scale = (0.25 * self.blur * self.blur + sd * sd).sqrt();
         let mut v = 1.0f64;
-        for s in shapes {
+        let reach = 4.0 * scale;
+        for (i, s) in shapes.iter().enumerate() {
+            if seen.is_some_and(|f| f.misses_line(i, s, &-dir, reach)) {
+                continue;
+            }
             // Bounding-sphere cull: beyond 4 s the part cannot dim the marker (Φ(4) ≈ 1).
-            if ray.beyond(s, 4.0 * scale) {
+            if ray.beyond(s, reach) {
                 continue;
             }
             v = v.min(normal_cdf(s.clearance(ray.start(s), &c) / scale));
@@ -362,6 +417,55 @@ mod tests {
             }
         }
         assert!(near > 50, "only {near} rays pass near a part");
+    }
+
+    /// The pre-cull drops only parts the exact cull drops, at poses where limbs cross rays
+    /// and from cameras near and far: v with it is v without it, bit for bit.
+    #[test]
+    fn the_pre_cull_drops_only_what_the_exact_cull_drops() {
+        use trellis_model::rig::Rig;
+        use trellis_model::subject::Subject;
+        let s = Subject::humanoid("paper15").unwrap();
+        let vis = VisibilityModel::default();
+        let mut d = s.data();
+        let (mut x, mut dropped, mut kept) = (0.61, 0, 0);
+        for (k, radius) in [1.2, 3.0, 6.0].into_iter().enumerate() {
+            let rig = Rig::ring(5, radius, 1.5, Point3::new(0.0, 0.0, 1.0), 640, 480, 70f64.to_radians());
+            for pose in 0..6 {
+                let mut q = s.a_pose(0.3 * pose as f64 - 0.8, 0.2, 0.9 * (pose + k) as f64);
+                for j in &s.joints {
+                    x = (x * 7.31 + 0.13) % 1.0;
+                    q[j.qpos] = j.range[0] + (0.1 + 0.8 * x) * (j.range[1] - j.range[0]);
+                }
+                s.set_pose(&mut d, &q);
+                let (ms, shapes) = (s.markers(&d), s.shapes(&d));
+                for cam in &rig.cameras {
+                    let seen = PartsFromCamera::new(&shapes, cam);
+                    for (m, p) in ms.iter().enumerate() {
+                        let body = s.marker_bodies[m];
+                        for sd in [0.0, 0.004, 0.03, 0.2] {
+                            let plain = vis.visibility_uncertain_from(&shapes, None, p, body, cam, sd);
+                            let fast = vis.visibility_uncertain_from(&shapes, Some(&seen), p, body, cam, sd);
+                            assert_eq!(plain.to_bits(), fast.to_bits(), "marker {m}, sd {sd}");
+                            let c = cam.centre();
+                            let len = (c - p).norm();
+                            let u = (p - c) / len;
+                            let ray = MarkerRay::new(p, p + (c - p) * (vis.own_skip / len), &c, body);
+                            let reach = 4.0 * (0.25 * vis.blur * vis.blur + sd * sd).sqrt();
+                            for (i, sh) in shapes.iter().enumerate() {
+                                if seen.misses_line(i, sh, &u, reach) {
+                                    assert!(ray.beyond(sh, reach), "part {i} dropped but near the ray");
+                                    dropped += 1;
+                                } else {
+                                    kept += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(dropped > kept && kept > 1000, "dropped {dropped}, kept {kept}");
     }
 
     #[test]

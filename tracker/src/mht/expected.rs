@@ -8,6 +8,7 @@
 use super::Context;
 use crate::association::CameraPrediction;
 use crate::solver::PoseSolver;
+use crate::visibility::PartsFromCamera;
 use nalgebra::{DMatrix, Matrix2, Matrix3};
 
 /// The prediction uncertainty added to Σ in the association.
@@ -80,6 +81,7 @@ impl Context {
             .iter()
             .map(|cam| {
                 let n = markers.len();
+                let seen = PartsFromCamera::new(&shapes, cam);
                 let mut p = CameraPrediction {
                     uv: Vec::with_capacity(n),
                     pd: Vec::with_capacity(n),
@@ -91,7 +93,15 @@ impl Context {
                             p.uv.push(Some(uv));
                             let sd = (marker_cov[m].trace() / 3.0).sqrt();
                             p.pd.push(
-                                vis.detect_prob * vis.visibility_uncertain(&shapes, x, s.marker_bodies[m], cam, sd),
+                                vis.detect_prob
+                                    * vis.visibility_uncertain_from(
+                                        &shapes,
+                                        Some(&seen),
+                                        x,
+                                        s.marker_bodies[m],
+                                        cam,
+                                        sd,
+                                    ),
                             );
                             p.cov
                                 .push(Matrix2::identity() * sigma2 + j * marker_cov[m] * j.transpose());
