@@ -268,3 +268,60 @@ fn dev_quick_eval_agrees_with_score_and_names_a_bad_path() {
         assert!(text.contains(tool), "`trellis dev --help` does not list {tool}: {text}");
     }
 }
+
+/// `dev diagnose` on a varied performer: its "truth" positions are where the markers truly
+/// were (truth/markers.csv, the simulated body), not the nominal model's at the true pose —
+/// which puts a performer of another stature centimetres off — and its "solved" ones come from
+/// the tracker's calibrated body (RESDIR/subject.xml), near the truth.
+#[test]
+fn diagnose_shows_the_true_and_the_calibrated_body() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (seq, res) = (tmp.path().join("seq"), tmp.path().join("res"));
+    let (seq_s, res_s) = (seq.to_str().unwrap(), res.to_str().unwrap());
+    let realistic = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/studio-realistic.toml");
+    ok(&trellis(&[
+        "simulate",
+        "--scene",
+        realistic.to_str().unwrap(),
+        "--out",
+        seq_s,
+        "--duration",
+        "0.3",
+        "--seed",
+        "3",
+    ]));
+    ok(&trellis(&["track", seq_s, "--out", res_s]));
+    let frame = 20;
+    let out = trellis(&["dev", "diagnose", seq_s, res_s, &frame.to_string()]);
+    ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let truth = std::fs::read_to_string(seq.join("truth/markers.csv")).unwrap();
+    let triple = |s: &str| -> [f64; 3] {
+        let v: Vec<f64> = s.split(',').map(|x| x.trim().parse().unwrap()).collect();
+        [v[0], v[1], v[2]]
+    };
+    let (mut checked, mut worst_solved) = (0, 0.0f64);
+    for line in truth.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[0] != frame.to_string() {
+            continue;
+        }
+        let want = [f[2], f[3], f[4]].map(|x| x.parse::<f64>().unwrap());
+        let shown = text
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(f[1]) && l.contains(" truth ("))
+            .unwrap_or_else(|| panic!("no line for {} in {text}", f[1]));
+        let inside = |key: &str| {
+            let from = shown.find(key).unwrap() + key.len();
+            triple(&shown[from..from + shown[from..].find(')').unwrap()])
+        };
+        let (t, s) = (inside("truth ("), inside("solved ("));
+        for k in 0..3 {
+            assert!((t[k] - want[k]).abs() < 1.5e-3, "{}: shown {t:?}, truth {want:?}", f[1]);
+        }
+        worst_solved = worst_solved.max((0..3).map(|k| (s[k] - want[k]).powi(2)).sum::<f64>().sqrt());
+        checked += 1;
+    }
+    assert_eq!(checked, 39, "every marker of the full-body set");
+    assert!(worst_solved < 0.1, "a solved marker {worst_solved} m from the truth");
+}

@@ -1,5 +1,5 @@
 //! `trellis dev diagnose`: one frame of a result folder set against the truth — where each
-//! marker truly was and where the tracker put it, whether each camera truly saw it and what
+//! marker truly was (the simulated body's) and where the tracker put it (its calibrated body's), whether each camera truly saw it and what
 //! the visibility model says, and which detection each side gives it.
 use super::{check_frame, Labelled, VisibilityFlags};
 use anyhow::Result;
@@ -39,12 +39,17 @@ pub fn run(args: &Args) -> Result<()> {
         .cloned()
         .flatten()
         .unwrap_or_else(|| vec![f64::NAN; s.nq]);
-    let mut d = s.data();
-    s.set_pose(&mut d, &truth.poses[frame]);
-    let tm = s.markers(&d);
-    let shapes = s.shapes(&d);
-    s.set_pose(&mut d, &res_q);
-    let rm = s.markers(&d);
+    // Where the markers truly were and the parts of the body that made them; where the
+    // tracker's calibrated body puts them at its pose.
+    let (true_body, res_body) = (seq.true_body()?, seq.result_body(&args.resdir)?);
+    let (true_body, res_body) = (true_body.as_ref().unwrap_or(s), res_body.as_ref().unwrap_or(s));
+    let tm = truth.markers[frame].clone();
+    let mut d = true_body.data();
+    true_body.set_pose(&mut d, &truth.poses[frame]);
+    let shapes = true_body.shapes(&d);
+    let mut d = res_body.data();
+    res_body.set_pose(&mut d, &res_q);
+    let rm = res_body.markers(&d);
     let model = args.visibility.model();
     for m in 0..s.n_markers() {
         let (t, r) = (tm[m], rm[m]);

@@ -13,7 +13,7 @@ use clap::{Args, Subcommand};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use trellis_model::truth::Label;
-use trellis_model::{Frame, FrameResult, ObservedSequence, Truth};
+use trellis_model::{Frame, FrameResult, ObservedSequence, Subject, Truth};
 use trellis_tracker::visibility::VisibilityModel;
 use trellis_tracker::{Tracker, TrackerConfig};
 
@@ -210,6 +210,21 @@ impl Labelled {
             seq,
             truth,
         })
+    }
+
+    /// The body that made the detections: truth/subject.xml where the simulator varied the
+    /// performer (`None`: the nominal model did). The nominal model at the true pose puts a
+    /// performer of another stature centimetres off.
+    pub fn true_body(&self) -> Result<Option<Subject>> {
+        let xml = self.truth.subject_xml.as_deref();
+        Ok(xml.map(|x| Subject::from_xml(x, self.names())).transpose()?)
+    }
+
+    /// The body a result folder was tracked with at its end: its calibrated subject.xml
+    /// (`None` when it has none, e.g. with the shape fit off).
+    pub fn result_body(&self, resdir: &Path) -> Result<Option<Subject>> {
+        let path = resdir.join("subject.xml");
+        Ok(path.is_file().then(|| Subject::load(&path, self.names())).transpose()?)
     }
 
     /// The marker names, in the subject's order.

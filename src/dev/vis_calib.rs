@@ -40,13 +40,20 @@ pub fn run(args: &Args) -> Result<()> {
             None => truth.poses.iter().cloned().map(Some).collect(),
         };
         let cameras = obs.rig.cameras.len();
-        let mut d = s.data();
+        // The body the poses belong to: the simulated one at the true poses, the tracker's
+        // calibrated one at its own.
+        let body = match res {
+            Some(r) => seq.result_body(Path::new(r))?,
+            None => seq.true_body()?,
+        };
+        let body = body.as_ref().unwrap_or(s);
+        let mut d = body.data();
         for (f, q) in poses.iter().enumerate().take(obs.meta.frames) {
             // Frames before the tracker found the subject have no pose to test.
             let Some(q) = q else { continue };
-            s.set_pose(&mut d, q);
-            let ms = s.markers(&d);
-            let shapes = s.shapes(&d);
+            body.set_pose(&mut d, q);
+            let ms = body.markers(&d);
+            let shapes = body.shapes(&d);
             for (c, cam) in obs.rig.cameras.iter().enumerate() {
                 for m in 0..s.n_markers() {
                     if cam.project(&ms[m]).is_none_or(|u| !cam.in_image(&u)) {
