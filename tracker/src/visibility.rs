@@ -383,6 +383,16 @@ mod tests {
         }
     }
 
+    /// `base` with every joint set to a point of its range, from `lo` over `span` of it, drawn
+    /// by a fixed chaotic sequence in `x` (limbs crossing rays at many angles).
+    fn scattered(s: &trellis_model::Subject, mut base: Vec<f64>, x: &mut f64, lo: f64, span: f64) -> Vec<f64> {
+        for j in &s.joints {
+            *x = (*x * 7.31 + 0.13) % 1.0;
+            base[j.qpos] = j.range[0] + (lo + span * *x) * (j.range[1] - j.range[0]);
+        }
+        base
+    }
+
     /// The nearest part that the solver's visibility terms use gives the model's own v:
     /// Φ(clearance / (w/2)) floored, and v ≈ 1 (or 0 out of view) where there is none.
     #[test]
@@ -395,11 +405,13 @@ mod tests {
         let mut d = s.data();
         let (mut near, mut x) = (0, 0.37);
         for k in 0..12 {
-            let mut q = s.a_pose(0.2 * k as f64 - 1.0, 0.1, 0.5 * k as f64);
-            for j in &s.joints {
-                x = (x * 7.31 + 0.13) % 1.0;
-                q[j.qpos] = j.range[0] + (0.2 + 0.6 * x) * (j.range[1] - j.range[0]);
-            }
+            let q = scattered(
+                &s,
+                s.a_pose(0.2 * k as f64 - 1.0, 0.1, 0.5 * k as f64),
+                &mut x,
+                0.2,
+                0.6,
+            );
             s.set_pose(&mut d, &q);
             let (ms, shapes) = (s.markers(&d), s.shapes(&d));
             for cam in &rig.cameras {
@@ -432,11 +444,8 @@ mod tests {
         for (k, radius) in [1.2, 3.0, 6.0].into_iter().enumerate() {
             let rig = Rig::ring(5, radius, 1.5, Point3::new(0.0, 0.0, 1.0), 640, 480, 70f64.to_radians());
             for pose in 0..6 {
-                let mut q = s.a_pose(0.3 * pose as f64 - 0.8, 0.2, 0.9 * (pose + k) as f64);
-                for j in &s.joints {
-                    x = (x * 7.31 + 0.13) % 1.0;
-                    q[j.qpos] = j.range[0] + (0.1 + 0.8 * x) * (j.range[1] - j.range[0]);
-                }
+                let base = s.a_pose(0.3 * pose as f64 - 0.8, 0.2, 0.9 * (pose + k) as f64);
+                let q = scattered(&s, base, &mut x, 0.1, 0.8);
                 s.set_pose(&mut d, &q);
                 let (ms, shapes) = (s.markers(&d), s.shapes(&d));
                 for cam in &rig.cameras {
