@@ -55,11 +55,19 @@ pub fn run(args: &Args) -> Result<()> {
         if k < from {
             continue;
         }
+        // The tracker's body as it is now, and where the markers truly were (the simulated
+        // body's, which the tracker's model of it may misplace).
         let s = tr.subject();
         let mut d = s.data();
-        s.set_pose(&mut d, &seq.truth.poses[k]);
-        let tm = s.markers(&d);
+        let tm = &seq.truth.markers[k];
         println!("frame {k}");
+        // The shape the tracker has fitted by now, for the named markers.
+        let shape = tr.body_shape();
+        let offsets: Vec<String> = want
+            .iter()
+            .map(|&w| format!("{} {:.0}mm", names[w], 1e3 * shape.offsets[w].norm()))
+            .collect();
+        println!("  body: scale {:.4}, fitted offsets {}", shape.scale, offsets.join(" "));
         for (i, h) in tr.hypotheses(k).iter().enumerate() {
             let Some(q) = &h.qpos else { continue };
             s.set_pose(&mut d, q);
