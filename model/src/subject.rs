@@ -179,7 +179,11 @@ impl Subject {
     /// already holds exactly this pose: the solver and the scoring often ask for the pose they
     /// just evaluated. Only this function writes qpos, so the kinematics match it.
     pub fn set_pose(&self, data: &mut Data, qpos: &[f64]) {
-        if data.qpos() == qpos {
+        // Skipped only when the data holds these very bits: −0.0 == 0.0, and kinematics of one
+        // for the other would carry the last caller's signed zeros into this one's results.
+        let same =
+            data.qpos().len() == qpos.len() && data.qpos().iter().zip(qpos).all(|(a, b)| a.to_bits() == b.to_bits());
+        if same {
             return;
         }
         data.qpos_mut().copy_from_slice(qpos);
@@ -356,6 +360,34 @@ pub const A_POSE: [(&str, f64); 6] = [
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// After `set_pose` the data holds the very bits asked for, whatever it held before — a
+    /// pose that differs only in a signed zero included — so what a solver computed before
+    /// cannot show in what it computes next; and the same pose twice is the same kinematics.
+    #[test]
+    fn set_pose_leaves_exactly_the_pose_asked_for() {
+        let s = Subject::humanoid("fullbody").unwrap();
+        let mut q = s.a_pose(0.3, -0.2, 0.7);
+        let j = s.joints.iter().find(|j| j.range[0] < 0.0 && j.range[1] > 0.0).unwrap();
+        q[j.qpos] = -0.0;
+        let mut d = s.data();
+        s.set_pose(&mut d, &q);
+        let before = s.markers(&d);
+        q[j.qpos] = 0.0;
+        s.set_pose(&mut d, &q);
+        assert!(d.qpos().iter().zip(&q).all(|(a, b)| a.to_bits() == b.to_bits()));
+        let mut fresh = s.data();
+        s.set_pose(&mut fresh, &q);
+        let bits = |ms: &[Point3<f64>]| {
+            ms.iter()
+                .flat_map(|p| p.iter().map(|x| x.to_bits()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&s.markers(&d)), bits(&s.markers(&fresh)));
+        s.set_pose(&mut d, &q);
+        assert_eq!(bits(&s.markers(&d)), bits(&s.markers(&fresh)));
+        assert_eq!(before.len(), s.n_markers());
+    }
 
     #[test]
     fn every_marker_sits_about_a_centimetre_off_its_body() {
