@@ -1,6 +1,7 @@
 //! `trellis dev diagnose`: one frame of a result folder set against the truth — where each
-//! marker truly was (the simulated body's) and where the tracker put it (its calibrated body's), whether each camera truly saw it and what
-//! the visibility model says, and which detection each side gives it.
+//! marker truly was (the simulated body's) and where the tracker put it (its calibrated
+//! body's), whether each camera truly saw it and what the visibility model says, and which
+//! detection each side gives it.
 use super::{check_frame, Labelled, VisibilityFlags};
 use anyhow::Result;
 use std::path::PathBuf;

@@ -291,9 +291,9 @@ impl VisibilityModel {
         let ray = MarkerRay::new(p, p + dir * self.own_skip, &c, body);
         let scale = (0.25 * self.blur * self.blur + sd * sd).sqrt();
         let mut v = 1.0f64;
-        let reach = 4.0 * scale;
+        let (reach, from_camera) = (4.0 * scale, -dir);
         for (i, s) in shapes.iter().enumerate() {
-            if seen.is_some_and(|f| f.misses_line(i, s, &-dir, reach)) {
+            if seen.is_some_and(|f| f.misses_line(i, s, &from_camera, reach)) {
                 continue;
             }
             // Bounding-sphere cull: beyond 4 s the part cannot dim the marker (Φ(4) ≈ 1).
